@@ -1,0 +1,3 @@
+# Preallocated ring buffer, sampled uniformly
+kind: uniform
+capacity: 1000000

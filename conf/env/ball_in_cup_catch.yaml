@@ -1,0 +1,3 @@
+# dm_control ball_in_cup-catch, state observations, 1000-frame episodes
+suite: dm_control
+id: ball_in_cup-catch

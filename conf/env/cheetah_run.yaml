@@ -1,0 +1,3 @@
+# dm_control cheetah-run, state observations, 1000-frame episodes
+suite: dm_control
+id: cheetah-run

@@ -1,0 +1,3 @@
+# gymnasium HalfCheetah-v5 (MuJoCo)
+suite: gym
+id: HalfCheetah-v5

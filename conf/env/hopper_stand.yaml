@@ -1,0 +1,3 @@
+# dm_control hopper-stand, state observations, 1000-frame episodes
+suite: dm_control
+id: hopper-stand

@@ -1,0 +1,3 @@
+# gymnasium InvertedPendulum-v5 (MuJoCo)
+suite: gym
+id: InvertedPendulum-v5

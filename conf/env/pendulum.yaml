@@ -1,0 +1,3 @@
+# gymnasium Pendulum-v1 (200-step episodes)
+suite: gym
+id: Pendulum-v1

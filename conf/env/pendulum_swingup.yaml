@@ -1,0 +1,3 @@
+# dm_control pendulum-swingup, state observations, 1000-frame episodes
+suite: dm_control
+id: pendulum-swingup

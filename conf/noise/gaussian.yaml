@@ -1,0 +1,3 @@
+# Independent Gaussian noise on each action dimension
+kind: gaussian
+sigma: 0.1

@@ -1,0 +1,3 @@
+# No exploration noise
+kind: none
+sigma: 0.0

@@ -1,0 +1,1 @@
+"""The DDPG agent and its parts: networks, noise processes, replay."""

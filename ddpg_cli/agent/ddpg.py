@@ -1,0 +1,153 @@
+"""DDPG: a deterministic actor, a Q critic, soft-updated target copies of both.
+
+The agent knows shapes, never an env. One update, as in the paper's Algorithm 1:
+
+    y      = r + gamma * (1 - terminated) * Q'(s', mu'(s'))      (bootstraps through truncation)
+    critic : minimise mean (y - Q(s, a))^2   (+ L2 weight decay on the critic)
+    actor  : maximise mean Q(s, mu(s))
+    targets: theta' <- tau * theta + (1 - tau) * theta'
+
+Without target networks (`agent.target_networks=false`) y uses the online mu and Q; no copy
+is kept and no soft update runs. Networks that compute y run in eval mode (batch norm uses
+running statistics); target copies take the online networks' running statistics at every
+soft update, since those are statistics of the replay data, not learned weights.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ddpg_cli.agent.networks import build_networks
+
+
+def _adam(params, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
+    try:
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+
+
+def _frozen_copy(module: nn.Module) -> nn.Module:
+    target = copy.deepcopy(module)
+    target.requires_grad_(False)
+    target.eval()
+    return target
+
+
+class DDPG:
+    def __init__(self, agent_cfg, net_cfg, obs_shape: tuple[int, ...], act_dim: int,
+                 device: torch.device) -> None:
+        self.cfg = agent_cfg
+        self.device = device
+        self.gamma = float(agent_cfg.gamma)
+        self.tau = float(agent_cfg.tau)
+        actor, critic = build_networks(net_cfg, obs_shape, act_dim)
+        self.actor = actor.to(device)
+        self.critic = critic.to(device)
+        self.target_networks = bool(agent_cfg.target_networks)
+        if self.target_networks:
+            self.actor_target = _frozen_copy(self.actor)
+            self.critic_target = _frozen_copy(self.critic)
+            self._online_params = [*self.actor.parameters(), *self.critic.parameters()]
+            self._target_params = [*self.actor_target.parameters(),
+                                   *self.critic_target.parameters()]
+            self._online_buffers = [*self.actor.buffers(), *self.critic.buffers()]
+            self._target_buffers = [*self.actor_target.buffers(), *self.critic_target.buffers()]
+        self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
+        self.critic_opt = _adam(
+            self.critic.parameters(), agent_cfg.critic_lr, agent_cfg.critic_weight_decay
+        )
+
+    # ---- acting -------------------------------------------------------------------------
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """The deterministic action mu(s) in [-1, 1] (actor in eval mode, no autograd)."""
+        self.actor.eval()
+        x = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        action = self.actor(self._prep(x)).squeeze(0)
+        self.actor.train()
+        return action.cpu().numpy()
+
+    def _prep(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations as the networks take them (uint8 pixels scaled to [0, 1])."""
+        if obs.dtype == torch.uint8:
+            return obs.float().div_(255.0)
+        return obs
+
+    # ---- learning -----------------------------------------------------------------------
+    def _bootstrap_nets(self) -> tuple[nn.Module, nn.Module]:
+        if self.target_networks:
+            return self.actor_target, self.critic_target
+        return self.actor, self.critic
+
+    @torch.no_grad()
+    def bellman_target(self, reward, next_obs, terminated) -> torch.Tensor:
+        actor_t, critic_t = self._bootstrap_nets()
+        was_training = actor_t.training
+        actor_t.eval()
+        critic_t.eval()
+        next_q = critic_t(next_obs, actor_t(next_obs))
+        if was_training:
+            actor_t.train()
+            critic_t.train()
+        return reward + self.gamma * (1.0 - terminated) * next_q
+
+    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """One critic and one actor step on a batch; returns detached losses and mean Q."""
+        obs = self._prep(batch["obs"])
+        next_obs = self._prep(batch["next_obs"])
+        y = self.bellman_target(batch["reward"], next_obs, batch["terminated"])
+
+        q = self.critic(obs, batch["action"])
+        critic_loss = F.mse_loss(q, y)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        self.critic.requires_grad_(False)
+        actor_loss = -self.critic(obs, self.actor(obs)).mean()
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_opt.step()
+        self.critic.requires_grad_(True)
+
+        if self.target_networks:
+            self.soft_update()
+        return {
+            "critic_loss": critic_loss.detach(),
+            "actor_loss": actor_loss.detach(),
+            "q_mean": q.detach().mean(),
+        }
+
+    @torch.no_grad()
+    def soft_update(self) -> None:
+        torch._foreach_lerp_(self._target_params, self._online_params, self.tau)
+        for t, o in zip(self._target_buffers, self._online_buffers, strict=True):
+            t.copy_(o)
+
+    # ---- state --------------------------------------------------------------------------
+    def modules(self) -> dict[str, nn.Module]:
+        mods = {"actor": self.actor, "critic": self.critic}
+        if self.target_networks:
+            mods |= {"actor_target": self.actor_target, "critic_target": self.critic_target}
+        return mods
+
+    def state_dict(self) -> dict:
+        state = {name: m.state_dict() for name, m in self.modules().items()}
+        state["actor_opt"] = self.actor_opt.state_dict()
+        state["critic_opt"] = self.critic_opt.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict, actor_only: bool = False) -> None:
+        if actor_only:
+            self.actor.load_state_dict(state["actor"])
+            return
+        for name, m in self.modules().items():
+            m.load_state_dict(state[name])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])

@@ -1,0 +1,96 @@
+"""Actor and critic networks with the paper's layout and initialisation.
+
+Low-dim: ReLU hidden layers (400, 300 by default), tanh actor output, the action enters the
+critic at its second hidden layer. With batch norm: on the state input, before every actor
+non-linearity, and on the critic's layers before the action input. Final layers are drawn
+from U[-final_init, final_init], all others from U[-1/sqrt(f), 1/sqrt(f)] with f the fan-in.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+
+def fan_in_init_(layer: nn.Linear | nn.Conv2d) -> None:
+    fan_in = layer.weight[0].numel()
+    bound = 1.0 / math.sqrt(fan_in)
+    nn.init.uniform_(layer.weight, -bound, bound)
+    nn.init.uniform_(layer.bias, -bound, bound)
+
+
+def final_init_(layer: nn.Linear, bound: float) -> None:
+    nn.init.uniform_(layer.weight, -bound, bound)
+    nn.init.uniform_(layer.bias, -bound, bound)
+
+
+def _linear(n_in: int, n_out: int) -> nn.Linear:
+    layer = nn.Linear(n_in, n_out)
+    fan_in_init_(layer)
+    return layer
+
+
+def _hidden(n_in: int, n_out: int, batch_norm: bool) -> list[nn.Module]:
+    layers: list[nn.Module] = [_linear(n_in, n_out)]
+    if batch_norm:
+        layers.append(nn.BatchNorm1d(n_out))
+    layers.append(nn.ReLU())
+    return layers
+
+
+class Actor(nn.Module):
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_sizes: list[int], batch_norm: bool,
+        final_init: float,
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if batch_norm else []
+        n_in = obs_dim
+        for n_out in hidden_sizes:
+            layers += _hidden(n_in, n_out, batch_norm)
+            n_in = n_out
+        out = nn.Linear(n_in, act_dim)
+        final_init_(out, final_init)
+        layers += [out, nn.Tanh()]
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
+class Critic(nn.Module):
+    def __init__(
+        self, obs_dim: int, act_dim: int, hidden_sizes: list[int], batch_norm: bool,
+        final_init: float,
+    ) -> None:
+        super().__init__()
+        if len(hidden_sizes) < 2:
+            raise ValueError("the critic needs at least two hidden layers (the action enters the 2nd)")
+        first, *rest = hidden_sizes
+        layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if batch_norm else []
+        layers += _hidden(obs_dim, first, batch_norm)
+        self.state_net = nn.Sequential(*layers)
+        joint: list[nn.Module] = []
+        n_in = first + act_dim
+        for n_out in rest:
+            joint += _hidden(n_in, n_out, batch_norm=False)
+            n_in = n_out
+        out = nn.Linear(n_in, 1)
+        final_init_(out, final_init)
+        joint.append(out)
+        self.joint_net = nn.Sequential(*joint)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        h = self.state_net(obs)
+        return self.joint_net(torch.cat([h, action], dim=-1)).squeeze(-1)
+
+
+def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[Actor, Critic]:
+    if net_cfg.kind != "mlp":
+        raise ValueError(f"unknown network.kind '{net_cfg.kind}'")
+    obs_dim = int(obs_shape[0])
+    sizes = list(net_cfg.hidden_sizes)
+    args = (obs_dim, act_dim, sizes, bool(net_cfg.batch_norm), float(net_cfg.final_init))
+    return Actor(*args), Critic(*args)

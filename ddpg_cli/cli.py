@@ -1,0 +1,150 @@
+"""`ddpg <command> [hydra overrides]`: each command is its own Hydra app.
+
+    ddpg train env=cartpole_swingup          -> conf/train.yaml
+    ddpg eval checkpoint=PATH episodes=10     -> conf/eval.yaml
+
+Hydra's flags (--help, --cfg, --info, -m, -sc) work after the command; `ddpg -sc install=bash`
+installs completion that knows the commands and completes each command's overrides.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _train(cfg) -> float:
+    from ddpg_cli.train import train
+
+    return train(cfg, _run_dir())
+
+
+def _eval(cfg) -> float:
+    from ddpg_cli.evaluate import evaluate
+
+    return evaluate(cfg, _run_dir())
+
+
+COMMANDS: dict[str, tuple[Callable, str]] = {
+    "train": (_train, "train DDPG (the paper's settings by default): ddpg train env=cartpole_swingup"),
+    "eval": (_eval, "evaluate a checkpoint: ddpg eval checkpoint=PATH episodes=10 video=true"),
+}
+
+USAGE = """usage: ddpg <command> [hydra overrides and flags]
+
+DDPG (Lillicrap et al., 2015) and its ablations, configured with Hydra.
+
+commands:
+{commands}
+
+Each command takes Hydra overrides and flags, e.g.
+  ddpg train env=pendulum seed=3 train.steps=50000
+  ddpg train -m agent.tau=0.001,0.01 noise=ou,gaussian seed=0,1,2
+  ddpg train --help            the command's config groups and options
+  ddpg train --cfg job         the composed config, without running
+  ddpg -sc install=bash        shell completion for every command
+"""
+
+
+def conf_dir() -> str:
+    """The config tree: inside the installed package, else the source checkout's conf/."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "conf", here.parent / "conf"):
+        if (candidate / "train.yaml").is_file():
+            return str(candidate)
+    raise RuntimeError(f"ddpg's config tree (conf/) is missing beside {here}")
+
+
+def _run_dir() -> Path:
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def _multirun() -> bool:
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    return HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def _task(fn: Callable) -> Callable:
+    """Run a command; a user error is one line and exit 2 (in a sweep: this job fails, NaN)."""
+
+    def task(cfg) -> float:
+        from ddpg_cli.errors import UserError, report
+
+        try:
+            return fn(cfg)
+        except UserError as err:
+            report(err)
+            if _multirun():
+                return math.nan
+            sys.exit(err.exit_code)
+
+    return task
+
+
+def run_command(name: str, args: list[str]) -> None:
+    import hydra
+
+    from ddpg_cli.config import register
+
+    register()
+    fn, _ = COMMANDS[name]
+    app = hydra.main(version_base="1.3", config_path=conf_dir(), config_name=name)(_task(fn))
+    sys.argv = [sys.argv[0], *args]
+    app()
+
+
+def _complete(args: list[str]) -> None:
+    """-sc install=SHELL / -sc query=SHELL with the command word taken out of COMP_LINE."""
+    line = os.environ.get("COMP_LINE", "")
+    words = line.split()
+    if any(a.startswith("query") for a in args) or "query" in args:
+        typed_command = len(words) >= 2 and (words[1] in COMMANDS) and (
+            line.endswith(" ") or len(words) > 2
+        )
+        if not typed_command:
+            prefix = words[1] if len(words) >= 2 else ""
+            print(" ".join(c for c in COMMANDS if c.startswith(prefix)))
+            return
+        head, command = words[0], words[1]
+        rest = line.split(command, 1)[1]
+        os.environ["COMP_LINE"] = head + rest
+        if "COMP_POINT" in os.environ:
+            point = int(os.environ["COMP_POINT"]) - (len(line) - len(head + rest))
+            os.environ["COMP_POINT"] = str(max(point, 0))
+        run_command(command, ["-sc", *args])
+        return
+    run_command("train", ["-sc", *args])
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        width = max(len(c) for c in COMMANDS)
+        commands = "\n".join(f"  {c:<{width}}  {doc}" for c, (_, doc) in COMMANDS.items())
+        print(USAGE.format(commands=commands))
+        return
+    if argv[0] in ("-sc", "--shell-completion"):
+        _complete(argv[1:])
+        return
+    if argv[0].startswith("--shell-completion="):
+        _complete([argv[0].split("=", 1)[1], *argv[1:]])
+        return
+    command = argv[0]
+    if command not in COMMANDS:
+        print(f"ddpg: error: unknown command '{command}'; choose one of: {', '.join(COMMANDS)}",
+              file=sys.stderr)
+        sys.exit(2)
+    run_command(command, argv[1:])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,181 @@
+"""Typed schemas for every config group, registered in Hydra's ConfigStore.
+
+Each field is one key of the config tree; the docstring under it is its documentation.
+A wrong key or a value of the wrong type fails at compose time with Hydra's own message.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING
+
+
+@dataclass
+class EnvConfig:
+    suite: str = "dm_control"
+    """`dm_control` (domain-task ids) or `gym` (any gymnasium id with a Box action space)."""
+    id: str = MISSING
+    """The task: `cartpole-swingup` for dm_control, `Pendulum-v1` for gymnasium."""
+    seed: int | None = None
+    """Seed of the training env; null means the run's `seed`. The eval env uses seed + 10000."""
+    action_repeat: int = 1
+    """Each agent action is applied for this many simulator frames (rewards summed)."""
+    pixels: bool = False
+    """Observe rendered RGB frames instead of the state vector."""
+    frame_stack: int = 3
+    """With pixels: how many consecutive frames make one observation."""
+    image_size: int = 64
+    """With pixels: frames are image_size x image_size."""
+    camera_id: int = 0
+    """Camera used for pixels and for videos."""
+    max_episode_steps: int | None = None
+    """gymnasium only: override the registered time limit (frames)."""
+
+
+@dataclass
+class AgentConfig:
+    actor_lr: float = 1e-4
+    """Adam learning rate of the actor."""
+    critic_lr: float = 1e-3
+    """Adam learning rate of the critic."""
+    critic_weight_decay: float = 1e-2
+    """L2 weight decay on the critic's parameters (the actor has none)."""
+    gamma: float = 0.99
+    """Discount factor."""
+    tau: float = 1e-3
+    """Soft target update rate: target <- tau * online + (1 - tau) * target."""
+    batch_size: int = 64
+    """Minibatch size of each update."""
+    warmup_steps: int = 1000
+    """Frames of uniform random actions before the actor acts and updates start."""
+    updates_per_step: int = 1
+    """Gradient updates per agent step once warm-up is over."""
+    target_networks: bool = True
+    """Keep target copies of actor and critic; false bootstraps from the online networks."""
+
+
+@dataclass
+class NetworkConfig:
+    kind: str = "mlp"
+    """`mlp` for state observations (`conv` for pixels)."""
+    hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
+    """Units of the hidden layers; the action enters the critic at the second."""
+    batch_norm: bool = True
+    """Batch norm on the state input, every actor layer and the critic layers before the action."""
+    final_init: float = 3e-3
+    """Final layers are initialised U[-final_init, final_init]."""
+
+
+@dataclass
+class NoiseConfig:
+    kind: str = "ou"
+    """`ou` (Ornstein-Uhlenbeck), `gaussian` or `none`."""
+    theta: float = 0.15
+    """OU mean reversion rate."""
+    sigma: float = 0.2
+    """Noise scale (OU sigma or Gaussian standard deviation), in action units of [-1, 1]."""
+    mu: float = 0.0
+    """OU long-run mean."""
+    dt: float = 1.0
+    """OU time step."""
+
+
+@dataclass
+class BufferConfig:
+    kind: str = "uniform"
+    """`uniform`: a preallocated ring buffer sampled uniformly."""
+    capacity: int = 1_000_000
+    """Transitions kept; the oldest is overwritten first."""
+
+
+@dataclass
+class TrainLoopConfig:
+    steps: int = 1_000_000
+    """Environment frames to train for (with action repeat k, one agent step is k frames)."""
+
+
+@dataclass
+class EvalConfig:
+    every: int = 10_000
+    """Evaluate every this many frames (and once at the end)."""
+    episodes: int = 10
+    """Deterministic episodes (no noise) per evaluation, on a separate env."""
+
+
+@dataclass
+class CheckpointConfig:
+    every: int = 10_000
+    """Write checkpoints/last.pt every this many frames (and at the end)."""
+
+
+@dataclass
+class LoggerConfig:
+    tensorboard: bool = True
+    """Write TensorBoard event files into the run directory."""
+    progress: bool = True
+    """Show the rich progress bar."""
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    buffer: BufferConfig = field(default_factory=BufferConfig)
+    train: TrainLoopConfig = field(default_factory=TrainLoopConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    logger: LoggerConfig = field(default_factory=LoggerConfig)
+    seed: int = 0
+    """Fixes torch, numpy, python's random, the env and the noise."""
+    device: str = "auto"
+    """`auto` (cuda if present), `cpu` or `cuda`."""
+    threads: int = 1
+    """torch.set_num_threads for this run (one core is fastest for 400-300 nets at batch 64)."""
+
+
+@dataclass
+class EvalEnvOverrides:
+    """Keys that replace the env config stored in the checkpoint (null keeps it)."""
+
+    suite: str | None = None
+    id: str | None = None
+    seed: int | None = None
+    action_repeat: int | None = None
+    camera_id: int | None = None
+    max_episode_steps: int | None = None
+
+
+@dataclass
+class EvalCommandConfig:
+    checkpoint: str = MISSING
+    """Path of a checkpoint written by `ddpg train` (e.g. .../checkpoints/last.pt)."""
+    episodes: int = 10
+    """Deterministic episodes to run."""
+    video: bool = False
+    """Record the first episode as videos/eval.mp4 in this eval's run directory."""
+    video_size: int = 256
+    """Video frames are video_size x video_size."""
+    env: EvalEnvOverrides = field(default_factory=EvalEnvOverrides)
+    device: str = "auto"
+    """`auto`, `cpu` or `cuda`."""
+    threads: int = 1
+    """torch.set_num_threads."""
+
+
+def register() -> None:
+    """Register the primary schemas; group yaml files merge into their typed nodes."""
+    cs = ConfigStore.instance()
+    cs.store(name="train_schema", node=TrainConfig)
+    cs.store(name="eval_schema", node=EvalCommandConfig)
+
+
+def to_dict(cfg: Any) -> dict:
+    """A plain, resolved dict of a config (what checkpoints store)."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]

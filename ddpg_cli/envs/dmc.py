@@ -1,0 +1,104 @@
+"""dm_control tasks behind the gymnasium API.
+
+Observations are the task's observation dict flattened to one float32 vector (or, with
+pixels, a uint8 HxWx3 render); actions in [-1, 1] are rescaled to the task's bounds; the
+task's time limit is reported as truncation, a zero discount as termination.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import Env, spaces
+
+from ddpg_cli.errors import UserError
+
+
+def dm_control_tasks() -> list[str]:
+    from dm_control import suite
+
+    return sorted(f"{d}-{t}" for d, t in suite.ALL_TASKS)
+
+
+def rescale_action(action, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """Map an action in [-1, 1] (clipped first) linearly onto [low, high]."""
+    action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return low + (action + 1.0) * 0.5 * (high - low)
+
+
+def fast_render_settings(model) -> None:
+    """Shadows and multisampling off: ~6x faster software rendering at 64x64."""
+    model.vis.quality.shadowsize = 0
+    model.vis.quality.offsamples = 0
+
+
+class DMCEnv(Env):
+    metadata = {"render_modes": ["rgb_array"]}
+    render_mode = "rgb_array"
+
+    def __init__(
+        self,
+        task_id: str,
+        seed: int,
+        pixels: bool = False,
+        image_size: int = 64,
+        camera_id: int = 0,
+    ) -> None:
+        from dm_control import suite
+
+        domain, _, task = task_id.partition("-")
+        if (domain, task) not in suite.ALL_TASKS:
+            raise UserError(
+                f"unknown dm_control task '{task_id}' (env.id); choose one of: "
+                + ", ".join(dm_control_tasks())
+            )
+        self.task_id = task_id
+        self._env = suite.load(domain, task, task_kwargs={"random": seed})
+        self._pixels = pixels
+        self._size = image_size
+        self._camera_id = camera_id
+        fast_render_settings(self._env.physics.model)
+
+        spec = self._env.action_spec()
+        self._low = spec.minimum.astype(np.float64)
+        self._high = spec.maximum.astype(np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=spec.shape, dtype=np.float32)
+        if pixels:
+            self.observation_space = spaces.Box(
+                0, 255, shape=(image_size, image_size, 3), dtype=np.uint8
+            )
+        else:
+            dim = sum(int(np.prod(s.shape)) for s in self._env.observation_spec().values())
+            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+
+    @property
+    def task_random(self) -> np.random.RandomState:
+        """The task's own random state (initial states, noise): part of a resumable state."""
+        return self._env.task.random
+
+    def _observe(self, time_step) -> np.ndarray:
+        if self._pixels:
+            return self.render_frame(self._size, self._size)
+        parts = [np.asarray(v, dtype=np.float32).ravel() for v in time_step.observation.values()]
+        return np.concatenate(parts)
+
+    def render_frame(self, height: int, width: int) -> np.ndarray:
+        return self._env.physics.render(height=height, width=width, camera_id=self._camera_id)
+
+    def render(self) -> np.ndarray:
+        return self.render_frame(256, 256)
+
+    def reset(self, *, seed: int | None = None, options=None):
+        if seed is not None:
+            self._env.task.random.seed(seed)
+        time_step = self._env.reset()
+        return self._observe(time_step), {}
+
+    def step(self, action):
+        time_step = self._env.step(rescale_action(action, self._low, self._high))
+        reward = float(time_step.reward or 0.0)
+        terminated = bool(time_step.last() and time_step.discount == 0.0)
+        truncated = bool(time_step.last() and not terminated)
+        return self._observe(time_step), reward, terminated, truncated, {}
+
+    def close(self) -> None:
+        self._env.close()

@@ -1,0 +1,156 @@
+"""Build the env a config asks for: dm_control or gymnasium, plus action repeat and frame stack."""
+
+from __future__ import annotations
+
+import difflib
+from collections import deque
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ddpg_cli.envs.dmc import DMCEnv, fast_render_settings, rescale_action
+from ddpg_cli.errors import UserError
+
+EVAL_SEED_OFFSET = 10_000
+
+
+def env_seed(env_cfg, run_seed: int, evaluation: bool = False) -> int:
+    base = run_seed if env_cfg.seed is None else int(env_cfg.seed)
+    return base + (EVAL_SEED_OFFSET if evaluation else 0)
+
+
+class ActionRepeat(gym.Wrapper):
+    """Apply each action for k frames, summing rewards; stops early at an episode end."""
+
+    def __init__(self, env: gym.Env, k: int) -> None:
+        super().__init__(env)
+        self.k = k
+
+    def step(self, action):
+        total = 0.0
+        for _ in range(self.k):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            total += reward
+            if terminated or truncated:
+                break
+        return obs, total, terminated, truncated, info
+
+
+class FrameStack(gym.Wrapper):
+    """HxWx3 uint8 frames -> (3k)xHxW uint8 observations of the last k frames, oldest first."""
+
+    def __init__(self, env: gym.Env, k: int) -> None:
+        super().__init__(env)
+        h, w, c = env.observation_space.shape
+        self.k = k
+        self._frames: deque[np.ndarray] = deque(maxlen=k)
+        self.observation_space = spaces.Box(0, 255, shape=(c * k, h, w), dtype=np.uint8)
+
+    def _obs(self) -> np.ndarray:
+        return np.concatenate(list(self._frames), axis=0)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        frame = obs.transpose(2, 0, 1)
+        for _ in range(self.k):
+            self._frames.append(frame)
+        return self._obs(), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._frames.append(obs.transpose(2, 0, 1))
+        return self._obs(), reward, terminated, truncated, info
+
+
+class UnitActions(gym.ActionWrapper):
+    """The agent acts in [-1, 1]; the env receives actions rescaled to its own bounds."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        space = env.action_space
+        self._low = space.low.astype(np.float64)
+        self._high = space.high.astype(np.float64)
+        self._dtype = space.dtype
+        self.action_space = spaces.Box(-1.0, 1.0, shape=space.shape, dtype=np.float32)
+
+    def action(self, action):
+        return rescale_action(action, self._low, self._high).astype(self._dtype)
+
+
+class Float32Obs(gym.ObservationWrapper):
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=env.observation_space.shape, dtype=np.float32
+        )
+
+    def observation(self, observation):
+        return np.asarray(observation, dtype=np.float32)
+
+
+def _gym_ids() -> list[str]:
+    return sorted(gym.envs.registry.keys())
+
+
+def make_gym_env(env_cfg, seed: int) -> gym.Env:
+    env_id = env_cfg.id
+    if env_id not in gym.envs.registry:
+        close = difflib.get_close_matches(env_id, _gym_ids(), n=8, cutoff=0.5)
+        hint = ("closest: " + ", ".join(close)) if close else "see gymnasium.pprint_registry()"
+        raise UserError(f"unknown gymnasium id '{env_id}' (env.id); {hint}")
+    kwargs = {"render_mode": "rgb_array"}
+    if env_cfg.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(env_cfg.max_episode_steps)
+    try:
+        env = gym.make(env_id, **kwargs)
+    except gym.error.Error as err:
+        raise UserError(f"cannot make gymnasium env '{env_id}': {err}") from None
+    space = env.action_space
+    if not isinstance(space, spaces.Box):
+        env.close()
+        raise UserError(
+            f"gymnasium env '{env_id}' has a {type(space).__name__} action space; "
+            "DDPG needs a continuous Box action space"
+        )
+    if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
+        env.close()
+        raise UserError(
+            f"gymnasium env '{env_id}' has an unbounded action space; DDPG needs finite bounds"
+        )
+    if not isinstance(env.observation_space, spaces.Box):
+        env = gym.wrappers.FlattenObservation(env)
+    model = getattr(env.unwrapped, "model", None)
+    if model is not None and hasattr(model, "vis"):
+        fast_render_settings(model)
+    env = UnitActions(env)
+    env = Float32Obs(env)
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return env
+
+
+def make_env(env_cfg, run_seed: int, evaluation: bool = False) -> gym.Env:
+    """The env of `env_cfg`, seeded from the run seed; eval envs get a disjoint seed."""
+    seed = env_seed(env_cfg, run_seed, evaluation)
+    if env_cfg.suite == "dm_control":
+        env: gym.Env = DMCEnv(
+            env_cfg.id,
+            seed=seed,
+            pixels=env_cfg.pixels,
+            image_size=env_cfg.image_size,
+            camera_id=env_cfg.camera_id,
+        )
+    elif env_cfg.suite == "gym":
+        if env_cfg.pixels:
+            raise UserError("env.pixels=true is supported for dm_control tasks only")
+        env = make_gym_env(env_cfg, seed)
+    else:
+        raise UserError(f"unknown env.suite '{env_cfg.suite}'; choose dm_control or gym")
+    if env_cfg.action_repeat < 1:
+        raise UserError(f"env.action_repeat must be >= 1, got {env_cfg.action_repeat}")
+    if env_cfg.action_repeat > 1:
+        env = ActionRepeat(env, env_cfg.action_repeat)
+    if env_cfg.pixels:
+        env = FrameStack(env, env_cfg.frame_stack)
+    return env

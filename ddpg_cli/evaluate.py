@@ -1,0 +1,107 @@
+"""`ddpg eval`: rebuild env and actor from a checkpoint alone, run deterministic episodes."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from ddpg_cli import checkpoint
+from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.envs import make_env
+from ddpg_cli.errors import UserError
+from ddpg_cli.metrics import console, summary_table
+from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch
+from ddpg_cli.train import run_episodes
+
+
+def stored_config(data: dict, env_overrides) -> OmegaConf:
+    """The training config from the checkpoint with the non-null `env.*` overrides applied."""
+    cfg = OmegaConf.create(data["config"])
+    for key, value in OmegaConf.to_container(env_overrides).items():
+        if value is not None:
+            cfg.env[key] = value
+    return cfg
+
+
+def check_shapes(data: dict, env) -> None:
+    obs_shape = list(env.observation_space.shape)
+    act_dim = int(env.action_space.shape[0])
+    if obs_shape != list(data["obs_shape"]) or act_dim != int(data["act_dim"]):
+        raise UserError(
+            f"checkpoint expects observations {tuple(data['obs_shape'])} and {data['act_dim']} "
+            f"action dims; env gives {tuple(obs_shape)} and {act_dim}"
+        )
+
+
+class VideoRecorder:
+    """Collects rendered frames of the episode as it runs and writes an mp4."""
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self.frames: list[np.ndarray] = []
+
+    def __call__(self, env) -> None:
+        base = env.unwrapped
+        if hasattr(base, "render_frame"):
+            self.frames.append(base.render_frame(self.size, self.size))
+        else:
+            self.frames.append(env.render())
+
+    def save(self, path: Path, fps: int = 30) -> None:
+        import imageio.v2 as imageio
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        imageio.mimwrite(path, self.frames, fps=fps, macro_block_size=1)
+
+
+def evaluate(cfg, run_dir: Path) -> float:
+    if cfg.episodes < 1:
+        raise UserError(f"episodes={cfg.episodes} is out of range; allowed: >= 1")
+    setup_torch(cfg.threads)
+    device = resolve_device(cfg.device)
+    data = checkpoint.load(cfg.checkpoint, map_location=device)
+    train_cfg = stored_config(data, cfg.env)
+    seed_everything(int(train_cfg.seed))
+    env = make_env(train_cfg.env, int(train_cfg.seed), evaluation=True)
+    try:
+        check_shapes(data, env)
+        agent = DDPG(train_cfg.agent, train_cfg.network, tuple(data["obs_shape"]),
+                     int(data["act_dim"]), device)
+        agent.load_state_dict(data["agent"], actor_only=True)
+        returns = []
+        if cfg.video:
+            recorder = VideoRecorder(cfg.video_size)
+            returns += run_episodes(agent, env, 1, frame_hook=recorder)
+            video_path = Path(run_dir) / "videos" / "eval.mp4"
+            recorder.save(video_path)
+        returns += run_episodes(agent, env, cfg.episodes - len(returns))
+    finally:
+        env.close()
+    result = {
+        "checkpoint": str(Path(cfg.checkpoint).resolve()),
+        "env": train_cfg.env.id,
+        "step": int(data["step"]),
+        "episodes": len(returns),
+        "mean": float(np.mean(returns)),
+        "std": float(np.std(returns)),
+        "min": float(np.min(returns)),
+        "max": float(np.max(returns)),
+        "returns": [float(r) for r in returns],
+    }
+    if cfg.video:
+        result["video"] = str(video_path)
+    out = Path(run_dir) / "eval.json"
+    out.write_text(json.dumps(result, indent=2) + "\n")
+    console.print(summary_table(f"ddpg eval: {train_cfg.env.id} @ {result['step']:,} frames", {
+        "episodes": result["episodes"],
+        "mean return": result["mean"],
+        "std": result["std"],
+        "min": result["min"],
+        "max": result["max"],
+        "eval.json": str(out),
+        **({"video": result["video"]} if cfg.video else {}),
+    }))
+    return result["mean"]

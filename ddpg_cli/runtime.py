@@ -1,0 +1,78 @@
+"""Process-wide setup shared by the commands: device, threads, seeds, value checks."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import torch
+
+from ddpg_cli.errors import UserError
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError(f"device={name} but no CUDA GPU is available; use device=cpu or auto")
+    if name != "cpu" and not name.startswith("cuda"):
+        raise UserError(f"device must be auto, cpu or cuda, got '{name}'")
+    return torch.device(name)
+
+
+def setup_torch(threads: int) -> None:
+    if threads < 1:
+        raise UserError(f"threads must be >= 1, got {threads}")
+    torch.set_num_threads(threads)
+    # Subnormal floats in Adam moments and small gradients cost x86 ~100x per op.
+    torch.set_flush_denormal(True)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def check_range(key: str, value, low, high=None, low_open=False, high_open=False) -> None:
+    """Fail with one line naming `key` if `value` is outside the interval from `low` to `high`."""
+    ok = value > low if low_open else value >= low
+    if high is not None:
+        ok = ok and (value < high if high_open else value <= high)
+    if ok:
+        return
+    if high is None:
+        allowed = f"{'>' if low_open else '>='} {low}"
+    else:
+        allowed = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+    raise UserError(f"{key}={value} is out of range; allowed: {allowed}")
+
+
+def validate_train(cfg) -> None:
+    check_range("train.steps", cfg.train.steps, low=0, low_open=True)
+    check_range("agent.batch_size", cfg.agent.batch_size, low=0, low_open=True)
+    check_range("buffer.capacity", cfg.buffer.capacity, low=0, low_open=True)
+    check_range("agent.tau", cfg.agent.tau, low=0, high=1, low_open=True)
+    check_range("agent.gamma", cfg.agent.gamma, low=0, high=1, high_open=True)
+    check_range("agent.actor_lr", cfg.agent.actor_lr, low=0, low_open=True)
+    check_range("agent.critic_lr", cfg.agent.critic_lr, low=0, low_open=True)
+    check_range("agent.critic_weight_decay", cfg.agent.critic_weight_decay, low=0)
+    check_range("agent.warmup_steps", cfg.agent.warmup_steps, low=0)
+    check_range("agent.updates_per_step", cfg.agent.updates_per_step, low=0)
+    check_range("eval.every", cfg.eval.every, low=0, low_open=True)
+    check_range("eval.episodes", cfg.eval.episodes, low=0, low_open=True)
+    check_range("checkpoint.every", cfg.checkpoint.every, low=0, low_open=True)
+    check_range("env.action_repeat", cfg.env.action_repeat, low=1)
+    check_range("noise.sigma", cfg.noise.sigma, low=0)
+    for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
+                                ("buffer.kind", ("uniform",)),
+                                ("network.kind", ("mlp",)),
+                                ("env.suite", ("dm_control", "gym"))):
+        group, key = choice_key.split(".")
+        value = cfg[group][key]
+        if value not in allowed:
+            raise UserError(f"{choice_key}='{value}' is not allowed; choose one of: "
+                            + ", ".join(allowed))
+    if len(cfg.network.hidden_sizes) < 2 or min(cfg.network.hidden_sizes) < 1:
+        raise UserError("network.hidden_sizes needs at least two positive sizes "
+                        f"(the action enters the critic's 2nd layer), got {list(cfg.network.hidden_sizes)}")

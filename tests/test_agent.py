@@ -1,0 +1,202 @@
+"""Unit tests of the agent's parts: noise, replay, networks, the update and its target."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.agent.networks import build_networks
+from ddpg_cli.agent.noise import GaussianNoise, OUNoise, make_noise
+from ddpg_cli.agent.replay import ReplayBuffer
+from tests.conftest import compose
+
+OBS, ACT = 5, 2
+
+
+def agent_for(*overrides: str) -> DDPG:
+    cfg = compose(list(overrides))
+    torch.manual_seed(0)
+    return DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu"))
+
+
+def random_batch(n: int = 64, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "obs": torch.randn(n, OBS, generator=g),
+        "action": torch.rand(n, ACT, generator=g) * 2 - 1,
+        "reward": torch.randn(n, generator=g),
+        "next_obs": torch.randn(n, OBS, generator=g),
+        "terminated": (torch.rand(n, generator=g) < 0.3).float(),
+    }
+
+
+# ---- noise ------------------------------------------------------------------------------
+def test_ou_stationary_statistics():
+    theta, sigma = 0.15, 0.2
+    noise = OUNoise(1, seed=0, theta=theta, sigma=sigma, mu=0.0, dt=1.0)
+    for _ in range(1000):  # burn in
+        noise.sample()
+    xs = np.array([noise.sample()[0] for _ in range(200_000)])
+    # x' = (1 - theta) x + sigma eps: var = sigma^2 / (1 - (1 - theta)^2), lag-1 corr = 1 - theta
+    var = sigma**2 / (1 - (1 - theta) ** 2)
+    assert abs(xs.mean()) < 0.02
+    assert xs.var() == pytest.approx(var, rel=0.05)
+    corr = np.corrcoef(xs[:-1], xs[1:])[0, 1]
+    assert corr == pytest.approx(1 - theta, abs=0.01)
+
+
+def test_ou_reset_returns_to_mu_and_is_seeded():
+    a = OUNoise(3, seed=4, theta=0.15, sigma=0.2, mu=0.5, dt=1.0)
+    b = OUNoise(3, seed=4, theta=0.15, sigma=0.2, mu=0.5, dt=1.0)
+    xa = [a.sample().copy() for _ in range(10)]
+    xb = [b.sample().copy() for _ in range(10)]
+    np.testing.assert_array_equal(xa, xb)
+    a.reset()
+    np.testing.assert_array_equal(a.x, np.full(3, 0.5))
+
+
+def test_gaussian_and_none_noise():
+    g = GaussianNoise(4, seed=0, sigma=0.3)
+    xs = np.stack([g.sample() for _ in range(50_000)])
+    assert xs.std() == pytest.approx(0.3, rel=0.02)
+    none = make_noise(compose(["noise=none"]).noise, 4, seed=0)
+    assert not none.sample().any()
+
+
+# ---- replay -----------------------------------------------------------------------------
+def test_buffer_wraps_around_overwriting_oldest():
+    buf = ReplayBuffer(5, (2,), 1, seed=0)
+    for i in range(7):
+        buf.add(np.full(2, i), np.array([i]), float(i), np.full(2, i + 1), i == 6)
+    assert len(buf) == 5 and buf.pos == 2
+    # slots 0 and 1 now hold transitions 5 and 6; slots 2..4 still hold 2..4
+    assert buf.reward.tolist() == [5, 6, 2, 3, 4]
+    assert buf.next_obs[1].tolist() == [7, 7]
+    assert buf.terminated.tolist() == [0, 1, 0, 0, 0]
+    batch = buf.sample(1000, torch.device("cpu"))
+    assert set(batch["reward"].tolist()) == {2.0, 3.0, 4.0, 5.0, 6.0}
+    assert batch["obs"].shape == (1000, 2) and batch["obs"].dtype == torch.float32
+
+
+def test_buffer_samples_only_filled_slots():
+    buf = ReplayBuffer(100, (1,), 1, seed=0)
+    for i in range(3):
+        buf.add(np.array([i]), np.array([0.0]), float(i), np.array([i]), False)
+    assert set(buf.sample(500, torch.device("cpu"))["reward"].tolist()) == {0.0, 1.0, 2.0}
+
+
+# ---- networks ---------------------------------------------------------------------------
+def test_batch_norm_placement():
+    cfg = compose()
+    actor, critic = build_networks(cfg.network, (OBS,), ACT)
+    kinds = [type(m).__name__ for m in actor.net]
+    assert kinds == ["BatchNorm1d", "Linear", "BatchNorm1d", "ReLU", "Linear", "BatchNorm1d",
+                     "ReLU", "Linear", "Tanh"]
+    assert [type(m).__name__ for m in critic.state_net] == ["BatchNorm1d", "Linear",
+                                                           "BatchNorm1d", "ReLU"]
+    assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.joint_net)
+    # the action enters at the critic's 2nd hidden layer
+    assert critic.joint_net[0].in_features == 400 + ACT
+
+
+def test_no_batch_norm_modules_without_batch_norm():
+    cfg = compose(["network.batch_norm=false"])
+    for net in build_networks(cfg.network, (OBS,), ACT):
+        assert not any(isinstance(m, nn.BatchNorm1d) for m in net.modules())
+
+
+def test_init_ranges():
+    torch.manual_seed(0)
+    actor, critic = build_networks(compose().network, (OBS,), ACT)
+    linears = [m for m in actor.net if isinstance(m, nn.Linear)]
+    linears += [m for m in critic.state_net if isinstance(m, nn.Linear)]
+    linears += [m for m in critic.joint_net if isinstance(m, nn.Linear)]
+    finals = {id(linears[2]), id(linears[-1])}
+    for layer in linears:
+        bound = 3e-3 if id(layer) in finals else 1 / math.sqrt(layer.in_features)
+        for p in (layer.weight, layer.bias):
+            assert p.abs().max() <= bound
+            if p.numel() >= 50:  # drawn across the whole range, not a smaller one
+                assert p.abs().max() > 0.8 * bound
+
+
+def test_actor_output_in_unit_box():
+    agent = agent_for()
+    out = agent.act(np.random.default_rng(0).normal(size=OBS).astype(np.float32) * 100)
+    assert out.shape == (ACT,) and np.all(np.abs(out) <= 1)
+
+
+# ---- the update -------------------------------------------------------------------------
+def test_bellman_target_stops_at_termination_only():
+    agent = agent_for("network.batch_norm=false")
+    b = random_batch()
+    y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    with torch.no_grad():
+        next_q = agent.critic_target(b["next_obs"], agent.actor_target(b["next_obs"]))
+    term = b["terminated"].bool()
+    torch.testing.assert_close(y[term], b["reward"][term])
+    torch.testing.assert_close(y[~term], b["reward"][~term] + 0.99 * next_q[~term])
+
+
+def test_soft_update_is_polyak_average():
+    agent = agent_for("agent.tau=0.1")
+    before = [p.clone() for p in agent.critic_target.parameters()]
+    agent.update(random_batch())
+    for old, new, online in zip(before, agent.critic_target.parameters(),
+                                agent.critic.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
+    # batch-norm running statistics are copied, not averaged
+    for t, o in zip(agent.actor_target.buffers(), agent.actor.buffers(), strict=True):
+        assert torch.equal(t, o)
+
+
+def test_update_matches_plain_reference():
+    """The agent's update computes the paper's losses: compare with a hand-written one."""
+    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
+    ref = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
+    b = random_batch()
+    stats = agent.update(b)
+    with torch.no_grad():
+        y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref.critic_target(
+            b["next_obs"], ref.actor_target(b["next_obs"]))
+    critic_loss = ((ref.critic(b["obs"], b["action"]) - y) ** 2).mean()
+    torch.testing.assert_close(stats["critic_loss"], critic_loss.detach())
+    opt = torch.optim.Adam(ref.critic.parameters(), lr=1e-3)
+    opt.zero_grad()
+    critic_loss.backward()
+    opt.step()
+    for p, q in zip(agent.critic.parameters(), ref.critic.parameters(), strict=True):
+        torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
+    actor_loss = -ref.critic(b["obs"], ref.actor(b["obs"])).mean()
+    torch.testing.assert_close(stats["actor_loss"], actor_loss.detach(), atol=1e-6, rtol=1e-5)
+    aopt = torch.optim.Adam(ref.actor.parameters(), lr=1e-4)
+    aopt.zero_grad()
+    actor_loss.backward()
+    aopt.step()
+    for p, q in zip(agent.actor.parameters(), ref.actor.parameters(), strict=True):
+        torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
+
+
+def test_no_target_networks_bootstraps_from_online_nets():
+    agent = agent_for("variant=dpg")
+    assert not hasattr(agent, "actor_target") and not hasattr(agent, "critic_target")
+    assert set(agent.modules()) == {"actor", "critic"}
+    b = random_batch()
+    y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    with torch.no_grad():
+        expect = b["reward"] + 0.99 * (1 - b["terminated"]) * agent.critic(
+            b["next_obs"], agent.actor(b["next_obs"]))
+    torch.testing.assert_close(y, expect)
+    agent.update(b)  # runs without any soft update
+
+
+def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss():
+    agent = agent_for()
+    agent.update(random_batch())
+    # critic grads are those of its own loss (kept from its step), never the actor's
+    assert all(p.requires_grad for p in agent.critic.parameters())

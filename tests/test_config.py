@@ -1,0 +1,103 @@
+"""Compose tests: every config group through Hydra's own compose and the typed schema."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from hydra.errors import ConfigCompositionException
+from omegaconf.errors import ValidationError
+
+from ddpg_cli.cli import conf_dir
+from tests.conftest import compose
+
+CONF = Path(conf_dir())
+
+
+def options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+def test_paper_defaults():
+    cfg = compose()
+    a = cfg.agent
+    assert (a.actor_lr, a.critic_lr, a.critic_weight_decay) == (1e-4, 1e-3, 1e-2)
+    assert (a.gamma, a.tau, a.batch_size) == (0.99, 1e-3, 64)
+    assert a.updates_per_step == 1 and a.target_networks is True
+    assert cfg.buffer.capacity == 1_000_000 and cfg.buffer.kind == "uniform"
+    assert list(cfg.network.hidden_sizes) == [400, 300] and cfg.network.batch_norm is True
+    assert cfg.network.final_init == 3e-3
+    assert (cfg.noise.kind, cfg.noise.theta, cfg.noise.sigma, cfg.noise.dt) == ("ou", 0.15, 0.2, 1.0)
+    assert cfg.env.suite == "dm_control" and cfg.env.id == "cartpole-swingup"
+
+
+def test_issue_env_presets_exist():
+    wanted = {
+        "cartpole_swingup", "cartpole_balance", "pendulum_swingup", "reacher_easy", "cheetah_run",
+        "walker_walk", "hopper_stand", "finger_spin", "ball_in_cup_catch", "pendulum",
+        "inverted_pendulum", "half_cheetah", "gym",
+    }
+    assert wanted <= set(options("env"))
+
+
+@pytest.mark.parametrize("name", options("env"))
+def test_every_env_composes_to_a_real_task(name):
+    import gymnasium as gym
+    from dm_control import suite
+
+    overrides = [f"env={name}"] + (["env.id=Pendulum-v1"] if name == "gym" else [])
+    env = compose(overrides).env
+    if env.suite == "dm_control":
+        domain, _, task = env.id.partition("-")
+        assert (domain, task) in suite.ALL_TASKS
+    else:
+        assert env.suite == "gym" and env.id in gym.envs.registry
+
+
+@pytest.mark.parametrize("group", ["agent", "network", "noise", "buffer", "variant"])
+def test_every_group_option_composes(group):
+    for name in options(group):
+        cfg = compose([f"{group}={name}"])
+        assert cfg.agent.tau > 0
+
+
+@pytest.mark.parametrize(
+    "variant,batch_norm,targets",
+    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True),
+     ("target_bn", True, True)],
+)
+def test_variants_only_set_other_groups_keys(variant, batch_norm, targets):
+    cfg = compose([f"variant={variant}"])
+    assert cfg.network.batch_norm is batch_norm
+    assert cfg.agent.target_networks is targets
+
+
+def test_command_line_beats_variant():
+    cfg = compose(["variant=dpg", "network.batch_norm=true"])
+    assert cfg.network.batch_norm is True
+
+
+def test_noise_presets():
+    assert compose(["noise=gaussian"]).noise.kind == "gaussian"
+    assert compose(["noise=none"]).noise.sigma == 0.0
+
+
+def test_unknown_key_fails_at_compose():
+    with pytest.raises(ConfigCompositionException):
+        compose(["agent.taux=0.1"])
+
+
+def test_wrong_type_fails_at_compose():
+    with pytest.raises((ConfigCompositionException, ValidationError)):
+        compose(["agent.tau=fast"])
+
+
+def test_unknown_group_option_fails():
+    with pytest.raises(ConfigCompositionException):
+        compose(["env=no_such_env"])
+
+
+def test_eval_config_composes():
+    cfg = compose(["checkpoint=x.pt", "episodes=3", "video=true", "env.seed=7"], "eval")
+    assert (cfg.checkpoint, cfg.episodes, cfg.video, cfg.env.seed) == ("x.pt", 3, True, 7)
+    assert cfg.env.id is None
