@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import pickle
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +58,11 @@ def save(path: Path, payload: dict[str, Any]) -> None:
     _fsync_dir(path.parent)
 
 
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
 def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load a checkpoint with `weights_only=True`; anything else is refused with one line."""
     path = Path(path)
@@ -67,11 +71,10 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise UserError(f"refusing to load {path}: not a plain-tensor checkpoint ({first})") from None
-    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise UserError(f"cannot read checkpoint {path}: {first}") from None
+        reason = _first_line(err)
+        raise UserError(f"refusing to load {path}: not a plain-tensor checkpoint ({reason})") from None
+    except Exception as err:  # a damaged file can fail anywhere inside the unpickler
+        raise UserError(f"cannot read checkpoint {path}: {_first_line(err)}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise UserError(f"{path} is not a ddpg checkpoint")
     if data.get("version") != VERSION:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 from omegaconf import OmegaConf
 
@@ -47,8 +48,11 @@ class VideoRecorder:
         base = env.unwrapped
         if hasattr(base, "render_frame"):
             self.frames.append(base.render_frame(self.size, self.size))
-        else:
+            return
+        try:
             self.frames.append(env.render())
+        except gym.error.Error as err:
+            raise UserError(f"cannot record a video of this env: {err}") from None
 
     def save(self, path: Path, fps: int = 30) -> None:
         import imageio.v2 as imageio

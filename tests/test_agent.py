@@ -150,9 +150,11 @@ def test_soft_update_is_polyak_average():
     for old, new, online in zip(before, agent.critic_target.parameters(),
                                 agent.critic.parameters(), strict=True):
         torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
-    # batch-norm running statistics are copied, not averaged
-    for t, o in zip(agent.actor_target.buffers(), agent.actor.buffers(), strict=True):
-        assert torch.equal(t, o)
+    before = [p.clone() for p in agent.actor_target.parameters()]
+    agent.soft_update()
+    for old, new, online in zip(before, agent.actor_target.parameters(),
+                                agent.actor.parameters(), strict=True):
+        torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
 
 
 def test_update_matches_plain_reference():

@@ -8,9 +8,10 @@ The agent knows shapes, never an env. One update, as in the paper's Algorithm 1:
     targets: theta' <- tau * theta + (1 - tau) * theta'
 
 Without target networks (`agent.target_networks=false`) y uses the online mu and Q; no copy
-is kept and no soft update runs. Networks that compute y run in eval mode (batch norm uses
-running statistics); target copies take the online networks' running statistics at every
-soft update, since those are statistics of the replay data, not learned weights.
+is kept and no soft update runs. With batch norm, every network in an update runs in train
+mode: Q(s, a) normalises with the statistics of its batch of s and Q'(s', mu'(s')) with those
+of its batch of s'. (Bootstrapping in eval mode, from running statistics, learned Pendulum-v1
+far more slowly in our runs.) Only acting uses the actor in eval mode (running statistics).
 """
 
 from __future__ import annotations
@@ -33,9 +34,9 @@ def _adam(params, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
 
 
 def _frozen_copy(module: nn.Module) -> nn.Module:
+    """A target copy: no gradients, and (like the online nets in an update) in train mode."""
     target = copy.deepcopy(module)
     target.requires_grad_(False)
-    target.eval()
     return target
 
 
@@ -56,8 +57,6 @@ class DDPG:
             self._online_params = [*self.actor.parameters(), *self.critic.parameters()]
             self._target_params = [*self.actor_target.parameters(),
                                    *self.critic_target.parameters()]
-            self._online_buffers = [*self.actor.buffers(), *self.critic.buffers()]
-            self._target_buffers = [*self.actor_target.buffers(), *self.critic_target.buffers()]
         self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
         self.critic_opt = _adam(
             self.critic.parameters(), agent_cfg.critic_lr, agent_cfg.critic_weight_decay
@@ -88,13 +87,7 @@ class DDPG:
     @torch.no_grad()
     def bellman_target(self, reward, next_obs, terminated) -> torch.Tensor:
         actor_t, critic_t = self._bootstrap_nets()
-        was_training = actor_t.training
-        actor_t.eval()
-        critic_t.eval()
         next_q = critic_t(next_obs, actor_t(next_obs))
-        if was_training:
-            actor_t.train()
-            critic_t.train()
         return reward + self.gamma * (1.0 - terminated) * next_q
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -127,8 +120,6 @@ class DDPG:
     @torch.no_grad()
     def soft_update(self) -> None:
         torch._foreach_lerp_(self._target_params, self._online_params, self.tau)
-        for t, o in zip(self._target_buffers, self._online_buffers, strict=True):
-            t.copy_(o)
 
     # ---- state --------------------------------------------------------------------------
     def modules(self) -> dict[str, nn.Module]:

@@ -1,0 +1,89 @@
+"""Checkpoint files: atomic, weights-only, and refused when they are anything else."""
+
+from __future__ import annotations
+
+import os
+import pickle
+
+import pytest
+import torch
+
+from ddpg_cli import checkpoint
+from ddpg_cli.errors import UserError
+
+
+def test_round_trip(tmp_path):
+    path = tmp_path / "c" / "last.pt"
+    checkpoint.save(path, {"step": 5, "weights": {"w": torch.arange(3.0)}, "config": {"a": 1}})
+    data = checkpoint.load(path)
+    assert data["step"] == 5 and data["format"] == checkpoint.FORMAT
+    assert torch.equal(data["weights"]["w"], torch.arange(3.0))
+    assert [p.name for p in path.parent.iterdir()] == ["last.pt"]  # no temp file left
+
+
+def test_save_replaces_atomically(tmp_path):
+    path = tmp_path / "last.pt"
+    checkpoint.save(path, {"step": 1})
+
+    class Boom:
+        def __reduce__(self):
+            raise RuntimeError("disk on fire")
+
+    with pytest.raises(Exception, match="disk on fire"):
+        checkpoint.save(path, {"step": 2, "bad": Boom()})
+    assert checkpoint.load(path)["step"] == 1
+    assert os.listdir(tmp_path) == ["last.pt"]
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(UserError, match="checkpoint not found"):
+        checkpoint.load(tmp_path / "nope.pt")
+
+
+def test_not_a_checkpoint(tmp_path):
+    path = tmp_path / "x.pt"
+    path.write_text("hello")
+    with pytest.raises(UserError, match="cannot read checkpoint|refusing"):
+        checkpoint.load(path)
+    torch.save({"some": torch.zeros(1)}, path)
+    with pytest.raises(UserError, match="is not a ddpg checkpoint"):
+        checkpoint.load(path)
+
+
+def test_truncated_checkpoint(tmp_path):
+    path = tmp_path / "last.pt"
+    checkpoint.save(path, {"step": 1, "w": torch.zeros(1000)})
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(UserError):
+        checkpoint.load(path)
+
+
+class _Exploit:
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (open, (self.marker, "w"))
+
+
+def test_malicious_pickle_is_never_executed(tmp_path):
+    marker = tmp_path / "pwned"
+    path = tmp_path / "evil.pt"
+    torch.save({"format": checkpoint.FORMAT, "version": 1, "x": _Exploit(str(marker))}, path)
+    with pytest.raises(UserError, match="refusing to load"):
+        checkpoint.load(path)
+    assert not marker.exists()
+    # a raw pickle (not torch's zip format) is refused as well
+    raw = tmp_path / "raw.pt"
+    raw.write_bytes(pickle.dumps(_Exploit(str(marker))))
+    with pytest.raises(UserError):
+        checkpoint.load(raw)
+    assert not marker.exists()
+
+
+def test_other_version_is_refused(tmp_path):
+    path = tmp_path / "old.pt"
+    torch.save({"format": checkpoint.FORMAT, "version": 0}, path)
+    with pytest.raises(UserError, match="version 0 checkpoint"):
+        checkpoint.load(path)

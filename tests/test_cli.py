@@ -1,0 +1,165 @@
+"""`ddpg` as a user runs it: real subprocesses, real run directories and checkpoint files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+
+import pytest
+import torch
+
+from tests.conftest import TINY, run_ddpg
+
+
+def one_error_line(proc) -> str:
+    """A user error: exit 2, no traceback, one `ddpg: error:` line."""
+    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("ddpg: error:")]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
+def test_help_lists_commands(tmp_path):
+    proc = run_ddpg(["--help"], tmp_path)
+    assert proc.returncode == 0
+    assert "train" in proc.stdout and "eval" in proc.stdout
+
+
+def test_unknown_command(tmp_path):
+    line = one_error_line(run_ddpg(["trian"], tmp_path))
+    assert "unknown command 'trian'" in line and "train" in line
+
+
+def test_train_writes_a_complete_run_dir_and_eval_reads_it(tiny_run, tmp_path):
+    run_dir = tiny_run()
+    for name in (".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.csv",
+                 "checkpoints/last.pt", "checkpoints/best.pt"):
+        assert (run_dir / name).is_file(), name
+    assert any((run_dir / "tb").iterdir())  # TensorBoard events
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    evals = [r for r in rows if r["kind"] == "eval"]
+    trains = [r for r in rows if r["kind"] == "train"]
+    assert [int(r["step"]) for r in evals] == [200, 300]
+    assert [int(r["step"]) for r in trains] == [200]  # Pendulum-v1: 200-frame episodes
+    assert trains[0]["critic_loss"] and trains[0]["q_mean"]
+    ckpt = torch.load(run_dir / "checkpoints/last.pt", weights_only=True)
+    assert ckpt["step"] == 300 and ckpt["config"]["env"]["id"] == "Pendulum-v1"
+    assert ckpt["config"]["agent"]["tau"] == 0.001
+
+    out = tmp_path / "ev"
+    proc = run_ddpg(["eval", f"checkpoint={run_dir}/checkpoints/last.pt", "episodes=2",
+                     "video=true", f"hydra.run.dir={out}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads((out / "eval.json").read_text())
+    assert result["episodes"] == 2 and len(result["returns"]) == 2
+    assert result["mean"] == pytest.approx(sum(result["returns"]) / 2)
+    assert (out / "videos" / "eval.mp4").stat().st_size > 10_000
+    assert "mean return" in proc.stderr + proc.stdout
+
+
+def test_eval_override_changes_env_seed(tiny_run, tmp_path):
+    ckpt = tiny_run() / "checkpoints" / "last.pt"
+    results = []
+    for seed in (1, 1, 2):
+        out = tmp_path / f"ev{len(results)}"
+        proc = run_ddpg(["eval", f"checkpoint={ckpt}", "episodes=1", f"env.seed={seed}",
+                         f"hydra.run.dir={out}", ], tmp_path)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        results.append(json.loads((out / "eval.json").read_text())["mean"])
+    assert results[0] == results[1] != results[2]
+
+
+def test_dm_control_train_run(tmp_path):
+    run_dir = tmp_path / "dmc"
+    proc = run_ddpg(["train", "env=cartpole_swingup", "train.steps=1000", "agent.warmup_steps=200",
+                     "eval.every=1000", "eval.episodes=1", "logger.tensorboard=false",
+                     f"hydra.run.dir={run_dir}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    assert [(r["step"], r["kind"], r["length"]) for r in rows] == [
+        ("1000", "train", "1000"), ("1000", "eval", "1")]
+    assert "frames/s" in proc.stderr  # the end-of-run table
+
+
+def test_action_repeat_counts_frames_in_the_run(tmp_path):
+    run_dir = tmp_path / "ar"
+    proc = run_ddpg(["train", "env=cartpole_balance", "env.action_repeat=4", "train.steps=1000",
+                     "agent.warmup_steps=200", "eval.every=500", "eval.episodes=1",
+                     "logger.tensorboard=false", f"hydra.run.dir={run_dir}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    assert [(r["step"], r["kind"]) for r in rows] == [
+        ("500", "eval"), ("1000", "train"), ("1000", "eval")]
+
+
+def test_hydra_flags_keep_working(tmp_path):
+    proc = run_ddpg(["train", "--cfg", "job", "agent.tau=0.01"], tmp_path)
+    assert proc.returncode == 0 and "tau: 0.01" in proc.stdout
+    proc = run_ddpg(["train", "--help"], tmp_path)
+    assert proc.returncode == 0 and "env:" in proc.stdout and "cartpole_swingup" in proc.stdout
+    proc = run_ddpg(["eval", "--info", "config"], tmp_path)
+    assert proc.returncode == 0 and "episodes" in proc.stdout
+    assert not (tmp_path / "outputs").exists()  # nothing ran
+
+
+def test_multirun_sweeps(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_ddpg(["train", "-m", "env=pendulum", *TINY, "train.steps=200",
+                     "logger.tensorboard=false", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for job in ("0", "1"):
+        assert (sweep / job / "metrics.csv").is_file()
+        assert (sweep / job / "checkpoints" / "last.pt").is_file()
+
+
+def test_shell_completion(tmp_path):
+    proc = run_ddpg(["-sc", "install=bash"], tmp_path)
+    assert proc.returncode == 0 and "complete" in proc.stdout and "ddpg" in proc.stdout
+    env = {"COMP_LINE": "ddpg tr", "COMP_POINT": "7"}
+    proc = run_ddpg(["-sc", "query=bash"], tmp_path, env=env)
+    assert proc.stdout.split() == ["train"]
+    env = {"COMP_LINE": "ddpg train env=cartpole_s", "COMP_POINT": "25"}
+    proc = run_ddpg(["-sc", "query=bash"], tmp_path, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "env=cartpole_swingup" in proc.stdout.split()
+    env = {"COMP_LINE": "ddpg eval epi", "COMP_POINT": "13"}
+    proc = run_ddpg(["-sc", "query=bash"], tmp_path, env=env)
+    assert "episodes=" in proc.stdout.split()
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["env=gym", "env.id=CartPole-v1"], "Discrete action space"),
+        (["env=gym", "env.id=HalfCheetah-v0"], "unknown gymnasium id"),
+        (["env.id=cartpole-flip"], "unknown dm_control task"),
+        (["device=cuda"] if not torch.cuda.is_available() else ["device=tpu"], "device"),
+        (["agent.tau=0"], "agent.tau=0"),
+        (["agent.gamma=1.0"], "agent.gamma=1.0"),
+        (["train.steps=-5"], "train.steps=-5"),
+    ],
+)
+def test_train_user_errors(tmp_path, args, message):
+    line = one_error_line(run_ddpg(["train", *TINY, *args, f"hydra.run.dir={tmp_path}/r"], tmp_path))
+    assert message in line
+
+
+def test_unknown_env_option_lists_choices(tmp_path):
+    proc = run_ddpg(["train", "env=cartpol"], tmp_path)
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "cartpole_swingup" in proc.stderr and "Could not find 'env/cartpol'" in proc.stderr
+
+
+def test_eval_user_errors(tiny_run, tmp_path):
+    line = one_error_line(run_ddpg(["eval", f"checkpoint={tmp_path}/missing.pt"], tmp_path))
+    assert "checkpoint not found" in line
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(os.urandom(256))
+    line = one_error_line(run_ddpg(["eval", f"checkpoint={junk}"], tmp_path))
+    assert "junk.pt" in line
+    ckpt = tiny_run() / "checkpoints" / "last.pt"  # Pendulum-v1: 3 obs, 1 action
+    line = one_error_line(run_ddpg(["eval", f"checkpoint={ckpt}", "env.suite=dm_control",
+                                    "env.id=cheetah-run"], tmp_path))
+    assert "checkpoint expects observations (3,)" in line and "(17,)" in line

@@ -1,0 +1,24 @@
+"""Learning check: the paper preset learns Pendulum-v1 (a real `ddpg train`, ~2 minutes)."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from tests.conftest import run_ddpg
+
+
+@pytest.mark.slow
+def test_paper_preset_learns_pendulum(tmp_path):
+    run_dir = tmp_path / "pendulum"
+    proc = run_ddpg(["train", "env=pendulum", "seed=0", "train.steps=20000", "eval.every=2000",
+                     "eval.episodes=5", "logger.progress=false", "logger.tensorboard=false",
+                     f"hydra.run.dir={run_dir}"], tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
+    assert [s for s, _ in evals] == list(range(2000, 20001, 2000))
+    print("Pendulum-v1 eval curve (paper preset, seed 0):", evals)
+    assert evals[0][1] < -900  # an untrained actor is bad: the check can fail
+    assert max(r for _, r in evals) > -400, evals
