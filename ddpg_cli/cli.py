@@ -30,10 +30,24 @@ def _eval(cfg) -> float:
     return evaluate(cfg, _run_dir())
 
 
+def _plot(cfg) -> float:
+    from ddpg_cli.plot import plot
+
+    if cfg.band not in ("std", "minmax"):
+        from ddpg_cli.errors import UserError
+
+        raise UserError(f"band={cfg.band} is not allowed; choose std or minmax")
+    return plot(cfg)
+
+
 COMMANDS: dict[str, tuple[Callable, str]] = {
     "train": (_train, "train DDPG (the paper's settings by default): ddpg train env=cartpole_swingup"),
     "eval": (_eval, "evaluate a checkpoint: ddpg eval checkpoint=PATH episodes=10 video=true"),
+    "plot": (_plot, "curves and Table 1 scores of a sweep: ddpg plot DIR [group_by=variant]"),
 }
+
+# Commands whose first bare argument (no `=`, no leading `-`) is this key.
+POSITIONAL = {"plot": "dir"}
 
 USAGE = """usage: ddpg <command> [hydra overrides and flags]
 
@@ -106,7 +120,7 @@ def _complete(args: list[str]) -> None:
     """-sc install=SHELL / -sc query=SHELL with the command word taken out of COMP_LINE."""
     line = os.environ.get("COMP_LINE", "")
     words = line.split()
-    if any(a.startswith("query") for a in args) or "query" in args:
+    if any(a.startswith("query") for a in args):
         typed_command = len(words) >= 2 and (words[1] in COMMANDS) and (
             line.endswith(" ") or len(words) > 2
         )
@@ -138,12 +152,14 @@ def main(argv: list[str] | None = None) -> None:
     if argv[0].startswith("--shell-completion="):
         _complete([argv[0].split("=", 1)[1], *argv[1:]])
         return
-    command = argv[0]
+    command, args = argv[0], argv[1:]
     if command not in COMMANDS:
         print(f"ddpg: error: unknown command '{command}'; choose one of: {', '.join(COMMANDS)}",
               file=sys.stderr)
         sys.exit(2)
-    run_command(command, argv[1:])
+    if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
+        args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]
+    run_command(command, args)
 
 
 if __name__ == "__main__":

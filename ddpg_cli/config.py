@@ -60,13 +60,17 @@ class AgentConfig:
 @dataclass
 class NetworkConfig:
     kind: str = "mlp"
-    """`mlp` for state observations (`conv` for pixels)."""
+    """`mlp` for state observations, `conv` for pixels."""
     hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
     """Units of the hidden layers; the action enters the critic at the second."""
     batch_norm: bool = True
     """Batch norm on the state input, every actor layer and the critic layers before the action."""
     final_init: float = 3e-3
     """Final layers are initialised U[-final_init, final_init]."""
+    filters: int = 32
+    """conv only: filters of each conv layer."""
+    conv_layers: int = 3
+    """conv only: conv layers (3x3, stride 2, no pooling)."""
 
 
 @dataclass
@@ -167,11 +171,26 @@ class EvalCommandConfig:
     """torch.set_num_threads."""
 
 
+@dataclass
+class PlotCommandConfig:
+    dir: str = MISSING
+    """A run or sweep directory (positional: `ddpg plot DIR`)."""
+    group_by: str = "variant"
+    """Comma-separated group names (`variant`, `noise`) or config keys (`agent.tau`)."""
+    band: str = "std"
+    """Shaded band over seeds: `std` (mean +- std) or `minmax`."""
+    out: str | None = None
+    """Where plot.png, scores.md and scores.csv go; null means DIR itself."""
+    random_episodes: int = 10
+    """Episodes of the uniform random policy that defines score 0 (cached in OUT)."""
+
+
 def register() -> None:
     """Register the primary schemas; group yaml files merge into their typed nodes."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalCommandConfig)
+    cs.store(name="plot_schema", node=PlotCommandConfig)
 
 
 def to_dict(cfg: Any) -> dict:

@@ -66,7 +66,7 @@ def validate_train(cfg) -> None:
     check_range("noise.sigma", cfg.noise.sigma, low=0)
     for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
                                 ("buffer.kind", ("uniform",)),
-                                ("network.kind", ("mlp",)),
+                                ("network.kind", ("mlp", "conv")),
                                 ("env.suite", ("dm_control", "gym"))):
         group, key = choice_key.split(".")
         value = cfg[group][key]

@@ -10,7 +10,9 @@ Steps count environment frames: with action repeat k one agent step is k frames.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -65,9 +67,9 @@ class Trainer:
         obs_dtype = self.env.observation_space.dtype
         self.agent = DDPG(cfg.agent, cfg.network, self.obs_shape, self.act_dim, self.device)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
-        self.buffer = make_buffer(cfg.buffer, self.obs_shape, self.act_dim, cfg.seed + 2, obs_dtype)
+        self.buffer = make_buffer(cfg.buffer, self.obs_shape, self.act_dim, cfg.seed + 2, obs_dtype,
+                                  frame_stack=cfg.env.frame_stack if cfg.env.pixels else None)
         self.rng = np.random.default_rng(cfg.seed + 3)
-        self.frames_per_step = int(cfg.env.action_repeat)
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.frame = 0
         self.episode = 0
@@ -122,13 +124,15 @@ class Trainer:
                 task = bar.add_task("train", total=total, sps=0.0, ep_return="-", eval_return="-")
                 while self.frame < total:
                     action = self.select_action(obs)
-                    next_obs, reward, terminated, truncated, _ = self.env.step(action)
-                    self.buffer.add(obs, action, reward, next_obs, terminated)
+                    next_obs, reward, terminated, truncated, info = self.env.step(action)
+                    self.buffer.add(obs, action, reward, next_obs, terminated,
+                                    terminated or truncated)
                     obs = next_obs
                     prev = self.frame
-                    self.frame += self.frames_per_step
+                    frames = info.get("frames", 1)
+                    self.frame += frames
                     ep_return += reward
-                    ep_len += self.frames_per_step
+                    ep_len += frames
 
                     if self.frame >= can_update_after:
                         for _ in range(cfg.agent.updates_per_step):
@@ -168,7 +172,7 @@ class Trainer:
                         bar.update(task, eval_return=f"{value:.1f}")
                     if _crossed(prev, self.frame, cfg.checkpoint.every) or final:
                         self.save("last.pt")
-                    if self.frame % 256 < self.frames_per_step or final:
+                    if self.frame % 256 < frames or final:
                         elapsed = time.perf_counter() - start
                         bar.update(task, completed=self.frame, sps=self.frame / max(elapsed, 1e-9),
                                    ep_return=last_ep_return)
@@ -188,11 +192,27 @@ class Trainer:
         return self.last_eval
 
 
+def write_status(run_dir: Path, status: str, **fields) -> None:
+    """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
+    path = Path(run_dir) / "status.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
+    os.replace(tmp, path)
+
+
 def train(cfg, run_dir: Path) -> float:
     """Train as `cfg` says inside `run_dir`; returns the final eval return."""
-    trainer = Trainer(cfg, run_dir)
+    write_status(run_dir, "running")
     try:
-        return trainer.run()
-    finally:
-        trainer.env.close()
-        trainer.eval_env.close()
+        trainer = Trainer(cfg, run_dir)
+        try:
+            value = trainer.run()
+        finally:
+            trainer.env.close()
+            trainer.eval_env.close()
+    except BaseException as err:
+        write_status(run_dir, "failed", error=f"{type(err).__name__}: {err}".splitlines()[0])
+        raise
+    write_status(run_dir, "done", final_eval=value, best_eval=trainer.best_eval,
+                 frames=trainer.frame)
+    return value

@@ -79,12 +79,15 @@ def test_seeding_fixes_the_initial_state():
 def test_action_repeat_counts_frames():
     env = make_env(env_cfg("env=cartpole_balance", "env.action_repeat=3"), run_seed=0)
     env.reset()
-    steps = 0
+    steps, frames = 0, 0
     while True:
         steps += 1
-        if any(env.step(np.zeros(1))[2:4]):
+        _, _, terminated, truncated, info = env.step(np.zeros(1))
+        frames += info["frames"]
+        if terminated or truncated:
             break
     assert steps == 334  # ceil(1000 / 3): the last action runs for the one frame left
+    assert frames == 1000 and info["frames"] == 1
 
 
 @pytest.mark.parametrize(

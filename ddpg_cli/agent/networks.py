@@ -87,9 +87,80 @@ class Critic(nn.Module):
         return self.joint_net(torch.cat([h, action], dim=-1)).squeeze(-1)
 
 
-def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[Actor, Critic]:
+class ConvEncoder(nn.Module):
+    """3 conv layers of `filters` channels (3x3, stride 2, no pooling), ReLU, flattened."""
+
+    def __init__(self, in_shape: tuple[int, ...], filters: int, layers: int, batch_norm: bool):
+        super().__init__()
+        mods: list[nn.Module] = []
+        channels = in_shape[0]
+        for _ in range(layers):
+            conv = nn.Conv2d(channels, filters, kernel_size=3, stride=2)
+            fan_in_init_(conv)
+            mods.append(conv)
+            if batch_norm:
+                mods.append(nn.BatchNorm2d(filters))
+            mods.append(nn.ReLU())
+            channels = filters
+        mods.append(nn.Flatten())
+        self.net = nn.Sequential(*mods)
+        with torch.no_grad():
+            self.out_dim = int(self.net(torch.zeros(2, *in_shape)).shape[1])
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
+class ConvActor(nn.Module):
+    """Pixels -> conv encoder -> fully connected layers -> tanh."""
+
+    def __init__(self, obs_shape, act_dim: int, net_cfg) -> None:
+        super().__init__()
+        bn = bool(net_cfg.batch_norm)
+        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
+        layers: list[nn.Module] = []
+        n_in = self.encoder.out_dim
+        for n_out in net_cfg.hidden_sizes:
+            layers += _hidden(n_in, n_out, bn)
+            n_in = n_out
+        out = nn.Linear(n_in, act_dim)
+        final_init_(out, net_cfg.final_init)
+        self.head = nn.Sequential(*layers, out, nn.Tanh())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(obs))
+
+
+class ConvCritic(nn.Module):
+    """Pixels -> conv encoder; the action joins at the first fully connected layer."""
+
+    def __init__(self, obs_shape, act_dim: int, net_cfg) -> None:
+        super().__init__()
+        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers,
+                                   bool(net_cfg.batch_norm))
+        layers: list[nn.Module] = []
+        n_in = self.encoder.out_dim + act_dim
+        for n_out in net_cfg.hidden_sizes:
+            layers += _hidden(n_in, n_out, batch_norm=False)
+            n_in = n_out
+        out = nn.Linear(n_in, 1)
+        final_init_(out, net_cfg.final_init)
+        self.head = nn.Sequential(*layers, out)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([self.encoder(obs), action], dim=-1)).squeeze(-1)
+
+
+def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[nn.Module, nn.Module]:
+    if net_cfg.kind == "conv":
+        if len(obs_shape) != 3:
+            raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
+        return ConvActor(obs_shape, act_dim, net_cfg), ConvCritic(obs_shape, act_dim, net_cfg)
     if net_cfg.kind != "mlp":
         raise ValueError(f"unknown network.kind '{net_cfg.kind}'")
+    if len(obs_shape) != 1:
+        raise ValueError(f"network=mlp needs flat observations, got shape {obs_shape}; "
+                         "pixels need network=conv (variant=pixels sets it)")
     obs_dim = int(obs_shape[0])
     sizes = list(net_cfg.hidden_sizes)
     args = (obs_dim, act_dim, sizes, bool(net_cfg.batch_norm), float(net_cfg.final_init))

@@ -21,7 +21,10 @@ def env_seed(env_cfg, run_seed: int, evaluation: bool = False) -> int:
 
 
 class ActionRepeat(gym.Wrapper):
-    """Apply each action for k frames, summing rewards; stops early at an episode end."""
+    """Apply each action for k frames, summing rewards; stops early at an episode end.
+
+    info["frames"] says how many frames the step ran (fewer than k only at an episode end).
+    """
 
     def __init__(self, env: gym.Env, k: int) -> None:
         super().__init__(env)
@@ -29,12 +32,12 @@ class ActionRepeat(gym.Wrapper):
 
     def step(self, action):
         total = 0.0
-        for _ in range(self.k):
+        for frames in range(1, self.k + 1):  # noqa: B007 (the count is the result)
             obs, reward, terminated, truncated, info = self.env.step(action)
             total += reward
             if terminated or truncated:
                 break
-        return obs, total, terminated, truncated, info
+        return obs, total, terminated, truncated, {**info, "frames": frames}
 
 
 class FrameStack(gym.Wrapper):

@@ -1,0 +1,227 @@
+"""`ddpg plot DIR`: eval curves grouped by an override, and the paper's Table 1 scores.
+
+One PNG panel per task: eval return against env frames, the mean over seeds as a line and
+a band (std or min-max); the four paper variants in the paper's colours. `scores.md` and
+`scores.csv` give Table 1's normalised score, (R - R_random) / (R_max - R_random), of each
+run's final eval return: mean and best over seeds. R_random is measured here (uniform random
+actions, a fixed number of episodes, fixed seed) and cached in DIR/random_returns.json;
+R_max is 1000 for dm_control tasks (gymnasium tasks have none: raw returns only).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from omegaconf import OmegaConf
+from rich.table import Table
+
+from ddpg_cli.metrics import console
+from ddpg_cli.runs import Run, find_runs
+
+# Fig. 2: DPG with BN, no target (light grey); target (dark grey); target + BN (green);
+# target from pixels (blue).
+PAPER_COLOURS = {
+    "dpg_bn": "#b3b3b3",
+    "target": "#4d4d4d",
+    "target_bn": "#2ca02c",
+    "pixels": "#1f77b4",
+    "dpg": "#ff7f0e",
+}
+PAPER_ORDER = ["dpg", "dpg_bn", "target", "target_bn", "pixels"]
+DMC_MAX_RETURN = 1000.0
+
+
+def group_key(run: Run, keys: list[str]) -> str:
+    return ",".join(f"{k}={run.value(k)}" if len(keys) > 1 else run.value(k) for k in keys)
+
+
+def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
+    """Mean return of uniform random actions in [-1, 1] (state observations)."""
+    from ddpg_cli.envs import make_env
+
+    cfg = OmegaConf.merge(env_cfg, {"pixels": False, "seed": None})
+    env = make_env(cfg, run_seed=seed)
+    rng = np.random.default_rng(seed)
+    returns = []
+    try:
+        for _ in range(episodes):
+            env.reset()
+            total, done = 0.0, False
+            while not done:
+                action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+                _, reward, terminated, truncated, _ = env.step(action)
+                total += reward
+                done = terminated or truncated
+            returns.append(total)
+    finally:
+        env.close()
+    return float(np.mean(returns))
+
+
+def random_returns(runs: list[Run], cache: Path, episodes: int) -> dict[str, float]:
+    cached = json.loads(cache.read_text()) if cache.is_file() else {}
+    out = {}
+    for run in runs:
+        env = run.config.env
+        key = f"{env.suite}:{env.id}:repeat={env.action_repeat}:episodes={episodes}"
+        if key not in cached:
+            with console.status(f"measuring a random policy on {env.id} ({episodes} episodes)"):
+                cached[key] = random_return(env, episodes)
+            cache.write_text(json.dumps(cached, indent=2) + "\n")
+        out[run.task + f":{env.action_repeat}"] = cached[key]
+    return out
+
+
+def curve(runs: list[Run], band: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps, mean, low, high over the runs that reached each eval step."""
+    by_step: dict[int, list[float]] = defaultdict(list)
+    for run in runs:
+        for step, value in run.evals:
+            by_step[step].append(value)
+    steps = np.array(sorted(by_step))
+    vals = [np.array(by_step[s]) for s in steps]
+    mean = np.array([v.mean() for v in vals])
+    if band == "minmax":
+        low, high = np.array([v.min() for v in vals]), np.array([v.max() for v in vals])
+    else:
+        std = np.array([v.std() for v in vals])
+        low, high = mean - std, mean + std
+    return steps, mean, low, high
+
+
+def _order(groups: list[str]) -> list[str]:
+    rank = {name: i for i, name in enumerate(PAPER_ORDER)}
+    return sorted(groups, key=lambda g: (rank.get(g, len(rank)), g))
+
+
+def _status_counts(runs: list[Run]) -> str:
+    counts: dict[str, int] = defaultdict(int)
+    for run in runs:
+        counts[run.status] += 1
+    return ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+
+
+def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = sorted(table)
+    cols = min(len(tasks), 3)
+    rows = math.ceil(len(tasks) / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(5 * cols, 3.8 * rows), squeeze=False)
+    for ax, task in zip(axes.flat, tasks, strict=False):
+        for group in _order(list(table[task])):
+            runs = table[task][group]
+            steps, mean, low, high = curve(runs, band)
+            if len(steps) == 0:
+                continue
+            colour = PAPER_COLOURS.get(group)
+            label = f"{group} ({_status_counts(runs)})"
+            ax.plot(steps, mean, color=colour, label=label, lw=1.8)
+            ax.fill_between(steps, low, high, color=ax.lines[-1].get_color(), alpha=0.2, lw=0)
+        ax.set_title(task)
+        ax.set_xlabel("environment frames")
+        ax.set_ylabel("eval return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    for ax in list(axes.flat)[len(tasks):]:
+        ax.axis("off")
+    band_text = "mean ± std over seeds" if band == "std" else "mean, min-max over seeds"
+    fig.suptitle(f"{title} ({band_text})", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def score_rows(table, randoms: dict[str, float]) -> list[dict]:
+    rows = []
+    for task in sorted(table):
+        for group in _order(list(table[task])):
+            runs = table[task][group]
+            finals = [r.final_eval for r in runs if r.final_eval is not None]
+            env = runs[0].config.env
+            rand = randoms[task + f":{env.action_repeat}"]
+            r_max = DMC_MAX_RETURN if env.suite == "dm_control" else math.nan
+
+            def norm(x, rand=rand, r_max=r_max):
+                return (x - rand) / (r_max - rand)
+
+            rows.append({
+                "task": task,
+                "group": group,
+                "runs": len(runs),
+                "done": sum(r.status == "done" for r in runs),
+                "failed": sum(r.status == "failed" for r in runs),
+                "frames": max((r.evals[-1][0] for r in runs if r.evals), default=0),
+                "final_mean": float(np.mean(finals)) if finals else math.nan,
+                "final_std": float(np.std(finals)) if finals else math.nan,
+                "final_best": float(np.max(finals)) if finals else math.nan,
+                "random_return": rand,
+                "norm_mean": norm(float(np.mean(finals))) if finals else math.nan,
+                "norm_best": norm(float(np.max(finals))) if finals else math.nan,
+            })
+    return rows
+
+
+def _f(x: float, digits: int = 3) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def write_scores(rows: list[dict], out_dir: Path) -> None:
+    with (out_dir / "scores.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = [
+        "| task | group | runs (done/failed) | frames | final return mean ± std | best | "
+        "normalised mean | normalised best |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['task']} | {r['group']} | {r['runs']} ({r['done']}/{r['failed']}) | "
+            f"{r['frames']} | {_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)} | "
+            f"{_f(r['final_best'], 1)} | {_f(r['norm_mean'])} | {_f(r['norm_best'])} |"
+        )
+    lines.append("")
+    lines.append("Normalised: (R - R_random) / (R_max - R_random), R = final eval return, "
+                 "R_max = 1000 (dm_control); R_random from uniform random actions.")
+    (out_dir / "scores.md").write_text("\n".join(lines) + "\n")
+
+
+def print_scores(rows: list[dict]) -> None:
+    table = Table(title="scores (final eval return; normalised: random 0, max 1)")
+    for col in ("task", "group", "runs", "done", "failed", "mean ± std", "best", "norm mean",
+                "norm best"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(r["task"], r["group"], str(r["runs"]), str(r["done"]), str(r["failed"]),
+                      f"{_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)}",
+                      _f(r["final_best"], 1), _f(r["norm_mean"]), _f(r["norm_best"]))
+    console.print(table)
+
+
+def plot(cfg) -> float:
+    root = Path(cfg.dir)
+    keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
+    runs = find_runs(root)
+    out_dir = Path(cfg.out) if cfg.out else root
+    out_dir.mkdir(parents=True, exist_ok=True)
+    table: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
+    for run in runs:
+        table[run.task][group_key(run, keys)].append(run)
+    randoms = random_returns(runs, out_dir / "random_returns.json", int(cfg.random_episodes))
+    png = out_dir / "plot.png"
+    draw(table, png, str(cfg.band), f"{root.name}: grouped by {','.join(keys)}")
+    rows = score_rows(table, randoms)
+    write_scores(rows, out_dir)
+    print_scores(rows)
+    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}")
+    return float(len(runs))

@@ -1,0 +1,101 @@
+"""Read run directories: what `ddpg plot` (and anything else that looks at results) sees.
+
+A run directory is any directory holding `.hydra/config.yaml`; a sweep directory holds many.
+Only files inside the run directories are read: `.hydra/` (config, overrides, group choices),
+`metrics.csv` and `status.json`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from ddpg_cli.errors import UserError
+from ddpg_cli.metrics import read_csv
+
+
+@dataclass
+class Run:
+    path: Path
+    config: Any
+    overrides: list[str]
+    choices: dict[str, str]
+    status: str
+    evals: list[tuple[int, float]] = field(default_factory=list)
+
+    @property
+    def task(self) -> str:
+        return str(self.config.env.id)
+
+    @property
+    def final_eval(self) -> float | None:
+        return self.evals[-1][1] if self.evals else None
+
+    def value(self, key: str) -> str:
+        """A group's chosen option (`variant`, `noise`) or a config value (`agent.tau`)."""
+        if key in self.choices:
+            return str(self.choices[key])
+        value = OmegaConf.select(self.config, key, default=None)
+        if value is None:
+            for item in self.overrides:
+                name, _, val = item.lstrip("+~").partition("=")
+                if name == key:
+                    return val
+        return str(value)
+
+
+def _status(path: Path) -> str:
+    file = path / "status.json"
+    if not file.is_file():
+        return "unknown"
+    try:
+        return str(json.loads(file.read_text()).get("status", "unknown"))
+    except (OSError, json.JSONDecodeError):
+        return "unknown"
+
+
+def _evals(path: Path) -> list[tuple[int, float]]:
+    file = path / "metrics.csv"
+    if not file.is_file():
+        return []
+    out = []
+    for row in read_csv(file):
+        if row.get("kind") == "eval" and row.get("return"):
+            out.append((int(row["step"]), float(row["return"])))
+    return out
+
+
+def read_run(path: Path) -> Run:
+    hydra_dir = path / ".hydra"
+    config = OmegaConf.load(hydra_dir / "config.yaml")
+    overrides_file = hydra_dir / "overrides.yaml"
+    overrides = list(OmegaConf.load(overrides_file)) if overrides_file.is_file() else []
+    choices: dict[str, str] = {}
+    hydra_file = hydra_dir / "hydra.yaml"
+    if hydra_file.is_file():
+        hydra_cfg = OmegaConf.load(hydra_file)
+        found = OmegaConf.select(hydra_cfg, "hydra.runtime.choices", default=None)
+        if found is not None:
+            choices = {k: str(v) for k, v in OmegaConf.to_container(found).items()
+                       if not k.startswith("hydra/")}
+    return Run(path, config, [str(o) for o in overrides], choices, _status(path), _evals(path))
+
+
+def find_runs(root: str | Path) -> list[Run]:
+    """Every training run under `root` (or `root` itself), in path order."""
+    root = Path(root)
+    if not root.is_dir():
+        raise UserError(f"not a directory: {root}")
+    dirs = sorted({p.parent.parent for p in root.rglob(".hydra/config.yaml")})
+    runs = []
+    for d in dirs:
+        run = read_run(d)
+        if OmegaConf.select(run.config, "env.id", default=None) is not None:
+            runs.append(run)
+    if not runs:
+        raise UserError(f"no training runs (directories with .hydra/config.yaml) under {root}")
+    return runs

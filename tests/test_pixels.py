@@ -1,0 +1,112 @@
+"""Pixels: real dm_control renders, frame stacking, action repeat, frame-once replay."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.agent.replay import FrameReplayBuffer, check_fits, make_buffer
+from ddpg_cli.envs import make_env
+from ddpg_cli.errors import UserError
+from tests.conftest import compose, run_ddpg
+
+
+def pixel_cfg(*overrides: str):
+    return compose(["variant=pixels", *overrides])
+
+
+def test_pixel_observations_are_stacked_uint8_renders():
+    cfg = pixel_cfg("env=cartpole_swingup")
+    env = make_env(cfg.env, run_seed=0)
+    obs, _ = env.reset()
+    assert obs.shape == (9, 64, 64) and obs.dtype == np.uint8
+    # at an episode start the stack repeats the first frame
+    np.testing.assert_array_equal(obs[0:3], obs[6:9])
+    frames = [obs[6:9]]
+    for _ in range(3):
+        obs, *_ = env.step(np.ones(1, dtype=np.float32))
+        frames.append(obs[6:9])
+    # oldest first: after three steps the stack is frames 1, 2, 3
+    np.testing.assert_array_equal(obs, np.concatenate(frames[1:4]))
+    assert not np.array_equal(frames[0], frames[3])  # the cart moved
+
+
+def test_pixel_action_repeat_is_three_frames():
+    cfg = pixel_cfg("env=cartpole_balance")
+    assert cfg.env.action_repeat == 3
+    env = make_env(cfg.env, run_seed=0)
+    env.reset()
+    base = env.unwrapped._env
+    t0 = base.physics.data.time
+    env.step(np.zeros(1, dtype=np.float32))
+    assert base.physics.data.time - t0 == pytest.approx(3 * base.control_timestep())
+
+
+def test_frame_replay_rebuilds_the_env_stacks_across_episodes_and_wrap_around():
+    cfg = pixel_cfg("env=cartpole_swingup")
+    env = make_env(cfg.env, run_seed=0)
+    rng = np.random.default_rng(0)
+    buf = FrameReplayBuffer(60, (9, 64, 64), 1, seed=0, frame_stack=3)
+    truth = {}
+    obs, _ = env.reset()
+    for t in range(150):
+        action = rng.uniform(-1, 1, 1).astype(np.float32)
+        next_obs, reward, terminated, _, _ = env.step(action)
+        done = rng.random() < 0.08  # end episodes at random points
+        slot = buf.pos
+        buf.add(obs, action, reward, next_obs, terminated, done)
+        truth[slot] = (obs, next_obs, float(reward))
+        obs = env.reset()[0] if done else next_obs
+    assert buf.frames.nbytes == 60 * 3 * 64 * 64  # one frame per slot, not 2 x 9 channels
+    idx = buf.sample_indices(400)
+    assert buf.valid[idx].all()
+    nxt = (idx + 1) % buf.capacity
+    stacks = buf._stack(idx, buf.back[idx])
+    next_stacks = buf._stack(nxt, buf.back[nxt])
+    for i, s, ns in zip(idx, stacks, next_stacks, strict=True):
+        o, no, r = truth[int(i)]
+        np.testing.assert_array_equal(s, o)
+        np.testing.assert_array_equal(ns, no)
+        assert buf.reward[i] == np.float32(r)
+    batch = buf.sample(16, torch.device("cpu"))
+    assert batch["obs"].shape == (16, 9, 64, 64) and batch["obs"].dtype == torch.uint8
+
+
+def test_memory_check_says_what_fits():
+    with pytest.raises(UserError, match=r"needs 11\.5 GiB .* buffer.capacity=\d+ would fit"):
+        check_fits(FrameReplayBuffer.bytes_needed(1_000_000, (9, 64, 64), 1, 3), 1_000_000,
+                   available=4 * 2**30)
+    check_fits(10**6, 1000, available=4 * 2**30)  # fits: no error
+
+
+def test_pixel_agent_uses_conv_nets_and_uint8_storage():
+    cfg = pixel_cfg()
+    assert cfg.network.kind == "conv" and cfg.agent.batch_size == 16
+    assert cfg.network.final_init == 3e-4 and list(cfg.network.hidden_sizes) == [200, 200]
+    agent = DDPG(cfg.agent, cfg.network, (9, 64, 64), 1, torch.device("cpu"))
+    convs = [m for m in agent.actor.modules() if isinstance(m, nn.Conv2d)]
+    assert len(convs) == 3 and all(c.out_channels == 32 for c in convs)
+    assert not any(isinstance(m, nn.MaxPool2d | nn.AvgPool2d) for m in agent.actor.modules())
+    assert any(isinstance(m, nn.BatchNorm2d) for m in agent.critic.modules())
+    assert hasattr(agent, "critic_target")
+    buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3)
+    assert isinstance(buf, FrameReplayBuffer) and buf.frames.dtype == np.uint8
+    assert agent.act(np.zeros((9, 64, 64), np.uint8)).shape == (1,)
+
+
+def test_pixels_train_run(tmp_path):
+    run_dir = tmp_path / "px"
+    proc = run_ddpg(["train", "env=cartpole_swingup", "variant=pixels", "train.steps=600",
+                     "agent.warmup_steps=150", "eval.every=600", "eval.episodes=1",
+                     "buffer.capacity=2000", "logger.tensorboard=false",
+                     f"hydra.run.dir={run_dir}"], tmp_path, env={"MUJOCO_GL": "egl"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    assert [(r["step"], r["kind"]) for r in rows] == [("600", "eval")]  # 200 steps x 3 frames
+    ckpt = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
+    assert ckpt["obs_shape"] == [9, 64, 64] and ckpt["obs_dtype"] == "uint8"
