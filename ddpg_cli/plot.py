@@ -159,6 +159,8 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
                 "runs": len(runs),
                 "done": sum(r.status == "done" for r in runs),
                 "failed": sum(r.status == "failed" for r in runs),
+                "crashed": sum(r.status == "crashed" for r in runs),
+                "status": _status_counts(runs),
                 "frames": max((r.evals[-1][0] for r in runs if r.evals), default=0),
                 "final_mean": float(np.mean(finals)) if finals else math.nan,
                 "final_std": float(np.std(finals)) if finals else math.nan,
@@ -180,13 +182,13 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
         writer.writeheader()
         writer.writerows(rows)
     lines = [
-        "| task | group | runs (done/failed) | frames | final return mean ± std | best | "
+        "| task | group | runs | frames | final return mean ± std | best | "
         "normalised mean | normalised best |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['task']} | {r['group']} | {r['runs']} ({r['done']}/{r['failed']}) | "
+            f"| {r['task']} | {r['group']} | {r['status']} | "
             f"{r['frames']} | {_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)} | "
             f"{_f(r['final_best'], 1)} | {_f(r['norm_mean'])} | {_f(r['norm_best'])} |"
         )
@@ -197,14 +199,13 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
 
 
 def print_scores(rows: list[dict]) -> None:
-    table = Table(title="scores (final eval return; normalised: random 0, max 1)")
-    for col in ("task", "group", "runs", "done", "failed", "mean ± std", "best", "norm mean",
-                "norm best"):
-        table.add_column(col)
+    table = Table(title="final eval return over seeds; normalised: random 0, max 1")
+    for col in ("task", "group", "runs", "mean ± std", "best", "norm", "norm best"):
+        table.add_column(col, no_wrap=col in ("task", "group", "mean ± std"))
     for r in rows:
-        table.add_row(r["task"], r["group"], str(r["runs"]), str(r["done"]), str(r["failed"]),
+        table.add_row(r["task"], r["group"], r["status"],
                       f"{_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)}",
-                      _f(r["final_best"], 1), _f(r["norm_mean"]), _f(r["norm_best"]))
+                      _f(r["final_best"], 1), _f(r["norm_mean"], 2), _f(r["norm_best"], 2))
     console.print(table)
 
 

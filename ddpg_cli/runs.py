@@ -8,6 +8,8 @@ Only files inside the run directories are read: `.hydra/` (config, overrides, gr
 from __future__ import annotations
 
 import json
+import os
+import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,14 +50,30 @@ class Run:
         return str(value)
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _status(path: Path) -> str:
+    """done, failed, running, or crashed (said running, but its process on this host is gone)."""
     file = path / "status.json"
     if not file.is_file():
         return "unknown"
     try:
-        return str(json.loads(file.read_text()).get("status", "unknown"))
+        data = json.loads(file.read_text())
     except (OSError, json.JSONDecodeError):
         return "unknown"
+    status = str(data.get("status", "unknown"))
+    if status == "running" and data.get("host") == socket.gethostname() and "pid" in data:
+        if not _alive(int(data["pid"])):
+            return "crashed"
+    return status
 
 
 def _evals(path: Path) -> list[tuple[int, float]]:

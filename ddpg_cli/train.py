@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import socket
 import time
 from pathlib import Path
 
@@ -202,7 +203,7 @@ def write_status(run_dir: Path, status: str, **fields) -> None:
 
 def train(cfg, run_dir: Path) -> float:
     """Train as `cfg` says inside `run_dir`; returns the final eval return."""
-    write_status(run_dir, "running")
+    write_status(run_dir, "running", pid=os.getpid(), host=socket.gethostname())
     try:
         trainer = Trainer(cfg, run_dir)
         try:

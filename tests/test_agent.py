@@ -202,3 +202,16 @@ def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss():
     agent.update(random_batch())
     # critic grads are those of its own loss (kept from its step), never the actor's
     assert all(p.requires_grad for p in agent.critic.parameters())
+
+
+@pytest.mark.parametrize(
+    "variant,has_bn,has_targets",
+    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True),
+     ("target_bn", True, True)],
+)
+def test_each_variant_builds_a_different_agent(variant, has_bn, has_targets):
+    agent = agent_for(f"variant={variant}")
+    mods = [m for net in agent.modules().values() for m in net.modules()]
+    assert any(isinstance(m, nn.BatchNorm1d) for m in mods) is has_bn
+    assert hasattr(agent, "critic_target") is has_targets
+    assert ("actor_target" in agent.state_dict()) is has_targets

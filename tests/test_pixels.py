@@ -54,7 +54,7 @@ def test_frame_replay_rebuilds_the_env_stacks_across_episodes_and_wrap_around():
     buf = FrameReplayBuffer(60, (9, 64, 64), 1, seed=0, frame_stack=3)
     truth = {}
     obs, _ = env.reset()
-    for t in range(150):
+    for _ in range(150):
         action = rng.uniform(-1, 1, 1).astype(np.float32)
         next_obs, reward, terminated, _, _ = env.step(action)
         done = rng.random() < 0.08  # end episodes at random points

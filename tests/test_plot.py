@@ -1,0 +1,93 @@
+"""`ddpg plot` on run directories made by real short runs, a crashed one among them."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+from ddpg_cli.runs import find_runs
+from tests.conftest import DDPG, REPO, TINY, run_ddpg
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    """variant=target,target_bn x seed=0,1 on cartpole_balance, plus one run killed with -9."""
+    tmp = tmp_path_factory.mktemp("plot")
+    root = tmp / "sweep"
+    proc = run_ddpg(["train", "-m", "env=cartpole_balance", *TINY, "logger.tensorboard=false",
+                     "variant=target,target_bn", "seed=0,1", f"hydra.sweep.dir={root}",
+                     "hydra.sweep.subdir=${hydra.job.override_dirname}"], tmp, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    crashed = root / "crashed"
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
+    child = subprocess.Popen(
+        [*DDPG, "train", "env=cartpole_balance", "variant=target", "seed=2", "train.steps=100000",
+         "agent.warmup_steps=100", "eval.every=200", "eval.episodes=1", "logger.progress=false",
+         "logger.tensorboard=false", f"hydra.run.dir={crashed}"],
+        cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        metrics = crashed / "metrics.csv"
+        if metrics.is_file() and metrics.read_text().count(",eval,") >= 2:
+            break
+        time.sleep(0.5)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    return root
+
+
+def final_evals(run_dir) -> float:
+    rows = [r for r in csv.DictReader((run_dir / "metrics.csv").open()) if r["kind"] == "eval"]
+    return float(rows[-1]["return"])
+
+
+def test_find_runs_reads_status_and_groups(sweep):
+    runs = find_runs(sweep)
+    assert len(runs) == 5
+    status = {r.path.name: r.status for r in runs}
+    assert status.pop("crashed") == "crashed"
+    assert set(status.values()) == {"done"}
+    assert sorted(r.value("variant") for r in runs) == ["target"] * 3 + ["target_bn"] * 2
+
+
+def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
+    proc = run_ddpg(["plot", str(sweep), "random_episodes=3"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    png = sweep / "plot.png"
+    assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
+    randoms = json.loads((sweep / "random_returns.json").read_text())
+    (key, rand), = randoms.items()
+    assert key.startswith("dm_control:cartpole-balance") and 0 < rand < 1000
+    rows = {r["group"]: r for r in csv.DictReader((sweep / "scores.csv").open())}
+    assert set(rows) == {"target", "target_bn"}
+    for group, extra in (("target_bn", []), ("target", ["crashed"])):
+        dirs = sorted(sweep.glob(f"*,variant={group}")) + [sweep / e for e in extra]
+        finals = np.array([final_evals(d) for d in dirs])
+        row = rows[group]
+        assert int(row["runs"]) == len(dirs)
+        assert float(row["final_mean"]) == pytest.approx(finals.mean(), rel=1e-5)
+        assert float(row["final_best"]) == pytest.approx(finals.max(), rel=1e-5)
+        assert float(row["norm_mean"]) == pytest.approx(
+            (finals.mean() - rand) / (1000 - rand), rel=1e-5)
+    assert rows["target"]["done"] == "2"
+    md = (sweep / "scores.md").read_text()
+    assert "| cartpole-balance | target | 1 crashed, 2 done |" in md
+    # a second plot reuses the cached random returns
+    mtime = (sweep / "random_returns.json").stat().st_mtime
+    assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"],
+                    tmp_path).returncode == 0
+    assert (sweep / "random_returns.json").stat().st_mtime == mtime
+
+
+def test_plot_user_errors(tmp_path):
+    proc = run_ddpg(["plot", str(tmp_path / "nowhere")], tmp_path)
+    assert proc.returncode == 2 and "not a directory" in proc.stderr
+    proc = run_ddpg(["plot", str(tmp_path)], tmp_path)
+    assert proc.returncode == 2 and "no training runs" in proc.stderr
