@@ -15,6 +15,7 @@ threads: 1
 
 train:
   steps: 1000000
+  objective: final
 eval:
   every: 10000
   episodes: 10
@@ -29,10 +30,13 @@ hydra:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}
+    subdir: ${ddpg_job_dir:${hydra.job.override_dirname},${seed}}
   job:
     name: train
     chdir: false
+    config:
+      override_dirname:
+        exclude_keys: [seed, experiment]
   job_logging:
     loggers:
       absl: {level: WARNING}

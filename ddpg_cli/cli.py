@@ -40,14 +40,38 @@ def _plot(cfg) -> float:
     return plot(cfg)
 
 
+def _summarize(cfg) -> float:
+    from ddpg_cli.summarize import summarize
+
+    return summarize(cfg)
+
+
 COMMANDS: dict[str, tuple[Callable, str]] = {
     "train": (_train, "train DDPG (the paper's settings by default): ddpg train env=cartpole_swingup"),
     "eval": (_eval, "evaluate a checkpoint: ddpg eval checkpoint=PATH episodes=10 video=true"),
     "plot": (_plot, "curves and Table 1 scores of a sweep: ddpg plot DIR [group_by=variant]"),
+    "summarize": (_summarize, "ranked table of a sweep's combinations: ddpg summarize DIR [by=...]"),
 }
 
+# Sweeper defaults that fit `ddpg train`'s return value (an eval return: higher is better;
+# NaN for a failed or diverged job, which must not end the study). Added unless given.
+SWEEPER_DEFAULTS = {
+    "optuna": ["hydra.sweeper.direction=maximize", "hydra.sweeper.max_failure_rate=1.0"],
+}
+
+
+def with_sweeper_defaults(args: list[str]) -> list[str]:
+    for i, arg in enumerate(args):
+        if arg.startswith("hydra/sweeper="):
+            extra = SWEEPER_DEFAULTS.get(arg.split("=", 1)[1], [])
+            given = {a.split("=", 1)[0] for a in args}
+            extra = [e for e in extra if e.split("=", 1)[0] not in given]
+            return [*args[: i + 1], *extra, *args[i + 1:]]  # next to it: before any --flag
+    return args
+
+
 # Commands whose first bare argument (no `=`, no leading `-`) is this key.
-POSITIONAL = {"plot": "dir"}
+POSITIONAL = {"plot": "dir", "summarize": "dir"}
 
 USAGE = """usage: ddpg <command> [hydra overrides and flags]
 
@@ -88,18 +112,24 @@ def _multirun() -> bool:
 
 
 def _task(fn: Callable) -> Callable:
-    """Run a command; a user error is one line and exit 2 (in a sweep: this job fails, NaN)."""
+    """Run a command. Alone: a ddpg error is one line and its exit code. In a sweep any error
+    fails only this job, which returns NaN (status.json says failed) and the sweep goes on."""
 
     def task(cfg) -> float:
-        from ddpg_cli.errors import UserError, report
+        from ddpg_cli.errors import DdpgError, report
 
         try:
             return fn(cfg)
-        except UserError as err:
+        except DdpgError as err:
             report(err)
             if _multirun():
                 return math.nan
             sys.exit(err.exit_code)
+        except Exception as err:
+            if not _multirun():
+                raise
+            report(err)
+            return math.nan
 
     return task
 
@@ -107,9 +137,10 @@ def _task(fn: Callable) -> Callable:
 def run_command(name: str, args: list[str]) -> None:
     import hydra
 
-    from ddpg_cli.config import register
+    from ddpg_cli.config import register, register_resolvers
 
     register()
+    register_resolvers()
     fn, _ = COMMANDS[name]
     app = hydra.main(version_base="1.3", config_path=conf_dir(), config_name=name)(_task(fn))
     sys.argv = [sys.argv[0], *args]
@@ -159,7 +190,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
         args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]
-    run_command(command, args)
+    run_command(command, with_sweeper_defaults(args))
 
 
 if __name__ == "__main__":

@@ -99,6 +99,8 @@ class BufferConfig:
 class TrainLoopConfig:
     steps: int = 1_000_000
     """Environment frames to train for (with action repeat k, one agent step is k frames)."""
+    objective: str = "final"
+    """What the run returns to a sweeper: the `final` or the `best` eval return."""
 
 
 @dataclass
@@ -185,12 +187,35 @@ class PlotCommandConfig:
     """Episodes of the uniform random policy that defines score 0 (cached in OUT)."""
 
 
+@dataclass
+class SummarizeCommandConfig:
+    dir: str = MISSING
+    """A sweep directory (positional: `ddpg summarize DIR`)."""
+    by: str | None = None
+    """Comma-separated keys to group by; null means every override that varies (not seed)."""
+    objective: str = "final"
+    """Rank by each run's `final` or `best` eval return."""
+
+
 def register() -> None:
     """Register the primary schemas; group yaml files merge into their typed nodes."""
     cs = ConfigStore.instance()
     cs.store(name="train_schema", node=TrainConfig)
     cs.store(name="eval_schema", node=EvalCommandConfig)
     cs.store(name="plot_schema", node=PlotCommandConfig)
+    cs.store(name="summarize_schema", node=SummarizeCommandConfig)
+
+
+def job_dir(override_dirname: str, seed) -> str:
+    """A sweep job's directory name: its overrides (seed excluded) then the seed."""
+    return f"{override_dirname},seed={seed}" if override_dirname else f"seed={seed}"
+
+
+def register_resolvers() -> None:
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("ddpg_job_dir"):
+        OmegaConf.register_new_resolver("ddpg_job_dir", job_dir)
 
 
 def to_dict(cfg: Any) -> dict:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,8 @@ CSV_COLUMNS = [
 ]
 
 console = Console(stderr=True)
+if not console.is_terminal and "COLUMNS" not in os.environ:
+    console = Console(stderr=True, width=160)  # logs and pipes: room for the tables
 
 
 def _fmt(value: Any) -> Any:

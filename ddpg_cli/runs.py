@@ -28,6 +28,8 @@ class Run:
     choices: dict[str, str]
     status: str
     evals: list[tuple[int, float]] = field(default_factory=list)
+    frames: int = 0
+    wall_time: float = 0.0
 
     @property
     def task(self) -> str:
@@ -37,16 +39,26 @@ class Run:
     def final_eval(self) -> float | None:
         return self.evals[-1][1] if self.evals else None
 
+    @property
+    def best_eval(self) -> float | None:
+        return max(v for _, v in self.evals) if self.evals else None
+
+    def task_overrides(self) -> dict[str, str]:
+        """The command line's config overrides (`key=value`), hydra's own left out."""
+        out = {}
+        for item in self.overrides:
+            name, _, val = item.lstrip("+~").partition("=")
+            if not name.startswith("hydra"):
+                out[name] = val
+        return out
+
     def value(self, key: str) -> str:
         """A group's chosen option (`variant`, `noise`) or a config value (`agent.tau`)."""
         if key in self.choices:
             return str(self.choices[key])
         value = OmegaConf.select(self.config, key, default=None)
         if value is None:
-            for item in self.overrides:
-                name, _, val = item.lstrip("+~").partition("=")
-                if name == key:
-                    return val
+            return self.task_overrides().get(key, "None")
         return str(value)
 
 
@@ -76,15 +88,18 @@ def _status(path: Path) -> str:
     return status
 
 
-def _evals(path: Path) -> list[tuple[int, float]]:
+def _metrics(path: Path) -> tuple[list[tuple[int, float]], int, float]:
+    """Eval curve, frames reached and wall time, from metrics.csv."""
     file = path / "metrics.csv"
     if not file.is_file():
-        return []
-    out = []
+        return [], 0, 0.0
+    evals, frames, wall = [], 0, 0.0
     for row in read_csv(file):
+        frames = max(frames, int(row["step"]))
+        wall = max(wall, float(row["wall_time"] or 0.0))
         if row.get("kind") == "eval" and row.get("return"):
-            out.append((int(row["step"]), float(row["return"])))
-    return out
+            evals.append((int(row["step"]), float(row["return"])))
+    return evals, frames, wall
 
 
 def read_run(path: Path) -> Run:
@@ -100,7 +115,9 @@ def read_run(path: Path) -> Run:
         if found is not None:
             choices = {k: str(v) for k, v in OmegaConf.to_container(found).items()
                        if not k.startswith("hydra/")}
-    return Run(path, config, [str(o) for o in overrides], choices, _status(path), _evals(path))
+    evals, frames, wall = _metrics(path)
+    return Run(path, config, [str(o) for o in overrides], choices, _status(path), evals,
+               frames, wall)
 
 
 def find_runs(root: str | Path) -> list[Run]:

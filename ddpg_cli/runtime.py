@@ -6,6 +6,7 @@ import random
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from ddpg_cli.errors import UserError
 
@@ -67,9 +68,9 @@ def validate_train(cfg) -> None:
     for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
                                 ("buffer.kind", ("uniform",)),
                                 ("network.kind", ("mlp", "conv")),
-                                ("env.suite", ("dm_control", "gym"))):
-        group, key = choice_key.split(".")
-        value = cfg[group][key]
+                                ("env.suite", ("dm_control", "gym")),
+                                ("train.objective", ("final", "best"))):
+        value = OmegaConf.select(cfg, choice_key)
         if value not in allowed:
             raise UserError(f"{choice_key}='{value}' is not allowed; choose one of: "
                             + ", ".join(allowed))

@@ -27,6 +27,7 @@ from ddpg_cli.agent.noise import make_noise
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import to_dict
 from ddpg_cli.envs import make_env
+from ddpg_cli.errors import Diverged
 from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
 from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch, validate_train
 
@@ -103,7 +104,22 @@ class Trainer:
             "agent": self.agent.state_dict(),
         }
 
+    def check_finite(self, row: dict | None = None) -> None:
+        """Stop on a non-finite loss or parameter, before it can reach a checkpoint."""
+        bad = [k for k, v in (row or {}).items()
+               if isinstance(v, float) and not math.isfinite(v) and k != "sps"]
+        if not bad:
+            for name, module in self.agent.modules().items():
+                if not all(bool(torch.isfinite(p).all()) for p in module.parameters()):
+                    bad.append(f"{name} parameters")
+        if bad:
+            last = self.ckpt_dir / "last.pt"
+            kept = f"last good checkpoint: {last}" if last.exists() else "no checkpoint written"
+            raise Diverged(f"training diverged at frame {self.frame}: non-finite "
+                           f"{', '.join(bad)}; {kept}")
+
     def save(self, name: str) -> None:
+        self.check_finite()
         checkpoint.save(self.ckpt_dir / name, self.payload())
 
     # ---- the loop -----------------------------------------------------------------------
@@ -153,6 +169,7 @@ class Trainer:
                         for k, v in stats_sum.items():
                             row[k] = float(v) / n_updates
                         metrics.write(row)
+                        self.check_finite(row)
                         last_ep_return = f"{ep_return:.1f}"
                         stats_sum, n_updates = {}, 0
                         ep_start_time, ep_start_frame = now, self.frame
@@ -190,7 +207,7 @@ class Trainer:
             "best eval return": self.best_eval,
             "checkpoint": str(self.ckpt_dir / "last.pt"),
         }))
-        return self.last_eval
+        return self.best_eval if cfg.train.objective == "best" else self.last_eval
 
 
 def write_status(run_dir: Path, status: str, **fields) -> None:

@@ -16,11 +16,6 @@ logger:
 hydra:
   sweep:
     dir: outputs/multirun/paper_variants/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        exclude_keys: [experiment, hydra/launcher]
   sweeper:
     params:
       variant: dpg_bn,target,target_bn,pixels

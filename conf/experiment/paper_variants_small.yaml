@@ -19,11 +19,6 @@ logger:
 hydra:
   sweep:
     dir: outputs/multirun/paper_variants_small/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.override_dirname}
-  job:
-    config:
-      override_dirname:
-        exclude_keys: [experiment, hydra/launcher]
   sweeper:
     params:
       variant: dpg_bn,target,target_bn,pixels

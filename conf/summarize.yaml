@@ -1,0 +1,17 @@
+# ddpg summarize DIR: a ranked table of a sweep's override combinations (summary.csv).
+defaults:
+  - summarize_schema
+  - override hydra/job_logging: none
+  - _self_
+
+by: null
+objective: final
+
+
+hydra:
+  output_subdir: null
+  run:
+    dir: .
+  job:
+    name: summarize
+    chdir: false

@@ -1,0 +1,84 @@
+"""`ddpg summarize DIR [by=...]`: a ranked table of a sweep's override combinations.
+
+Per combination (seeds pooled): runs done / failed, mean +- std and best of each run's final
+(or best, `objective=best`) eval return, frames reached, mean wall time. Ranked best first;
+written to DIR/summary.csv as well. Reads the run directories only (see runs.py).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+from rich.table import Table
+
+from ddpg_cli.errors import UserError
+from ddpg_cli.metrics import console
+from ddpg_cli.runs import Run, find_runs
+
+
+def varying_keys(runs: list[Run]) -> list[str]:
+    """Overridden keys whose value differs between runs; seed left out (it is pooled)."""
+    keys = {k for run in runs for k in run.task_overrides()} - {"seed"}
+    return sorted(k for k in keys if len({run.value(k) for run in runs}) > 1)
+
+
+def summarize_runs(runs: list[Run], keys: list[str], objective: str) -> list[dict]:
+    groups: dict[tuple[str, ...], list[Run]] = defaultdict(list)
+    for run in runs:
+        groups[tuple(run.value(k) for k in keys)].append(run)
+    rows = []
+    for combo, members in groups.items():
+        values = [r.best_eval if objective == "best" else r.final_eval for r in members
+                  if r.status == "done"]
+        values = [v for v in values if v is not None and math.isfinite(v)]
+        row = {k: v for k, v in zip(keys, combo, strict=True)}
+        row |= {
+            "runs": len(members),
+            "done": sum(r.status == "done" for r in members),
+            "failed": sum(r.status in ("failed", "crashed") for r in members),
+            "mean": float(np.mean(values)) if values else math.nan,
+            "std": float(np.std(values)) if values else math.nan,
+            "best": float(np.max(values)) if values else math.nan,
+            "frames": max(r.frames for r in members),
+            "wall_time_s": float(np.mean([r.wall_time for r in members])),
+        }
+        rows.append(row)
+    rows.sort(key=lambda r: (math.isnan(r["mean"]), -r["mean"] if not math.isnan(r["mean"]) else 0))
+    for rank, row in enumerate(rows, 1):
+        row["rank"] = rank
+    return rows
+
+
+def _f(x: float, digits: int = 1) -> str:
+    return "-" if math.isnan(x) else f"{x:.{digits}f}"
+
+
+def summarize(cfg) -> float:
+    if cfg.objective not in ("final", "best"):
+        raise UserError(f"objective={cfg.objective} is not allowed; choose final or best")
+    root = Path(cfg.dir)
+    runs = find_runs(root)
+    keys = ([k.strip() for k in str(cfg.by).split(",") if k.strip()] if cfg.by
+            else varying_keys(runs))
+    rows = summarize_runs(runs, keys, str(cfg.objective))
+    out = root / "summary.csv"
+    columns = ["rank", *keys, "runs", "done", "failed", "mean", "std", "best", "frames",
+               "wall_time_s"]
+    with out.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    table = Table(title=f"{root}: {cfg.objective} eval return over seeds, best first")
+    for col in ["#", *keys, "done/runs", "failed", "mean ± std", "best", "frames", "wall s"]:
+        table.add_column(col, no_wrap=col not in keys)
+    for r in rows:
+        table.add_row(str(r["rank"]), *(r[k] for k in keys), f"{r['done']}/{r['runs']}",
+                      str(r["failed"]), f"{_f(r['mean'])} ± {_f(r['std'])}", _f(r["best"]),
+                      f"{r['frames']:,}", f"{r['wall_time_s']:.0f}")
+    console.print(table)
+    console.print(f"wrote {out}")
+    return float(len(rows))
