@@ -12,6 +12,7 @@ defaults:
 seed: 0
 device: auto
 threads: 1
+resume: null
 
 train:
   steps: 1000000
@@ -21,6 +22,7 @@ eval:
   episodes: 10
 checkpoint:
   every: 10000
+  buffer: true
 logger:
   tensorboard: true
   progress: true

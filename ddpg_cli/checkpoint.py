@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import pickle
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from ddpg_cli.errors import UserError
@@ -39,23 +42,86 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def save(path: Path, payload: dict[str, Any]) -> None:
-    """Write `payload` to `path` atomically: temp file in the same dir, fsync, rename."""
+def digest(obj: Any) -> str:
+    """sha256 over a payload's tensors and plain values, in a fixed order."""
+    h = hashlib.sha256()
+
+    def walk(x: Any) -> None:
+        if isinstance(x, torch.Tensor):
+            t = x.detach().cpu().contiguous()
+            h.update(f"T{t.dtype}{tuple(t.shape)}".encode())
+            h.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+        elif isinstance(x, dict):
+            h.update(b"{")
+            for k in sorted(x, key=str):
+                h.update(repr(k).encode())
+                walk(x[k])
+            h.update(b"}")
+        elif isinstance(x, list | tuple):
+            h.update(b"[")
+            for v in x:
+                walk(v)
+            h.update(b"]")
+        else:
+            h.update(repr(x).encode())
+
+    walk(obj)
+    return h.hexdigest()
+
+
+def _atomic_write(path: Path, write) -> None:
+    """`write(file)` into a temp file beside `path`, fsync, then rename over `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "version": VERSION, **payload}
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
+            write(f)
             f.flush()
+            delay = float(os.environ.get("DDPG_SAVE_DELAY_S", "0"))  # fault-injection tests
+            if delay:
+                time.sleep(delay)
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise UserError(f"cannot write checkpoint {path}: {err.strerror or err}; "
+                        "the previous checkpoint is intact") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     _fsync_dir(path.parent)
+
+
+def save(path: Path, payload: dict[str, Any]) -> None:
+    """Write `payload` to `path` atomically, with a checksum of its contents."""
+    payload = {"format": FORMAT, "version": VERSION, **payload}
+    payload["checksum"] = digest(payload)
+    _atomic_write(path, lambda f: torch.save(payload, f))
+
+
+def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> str:
+    """Plain arrays as an uncompressed .npz (no pickles), atomically; returns its sha256."""
+    _atomic_write(path, lambda f: np.savez(f, **arrays))
+    return file_sha256(path)
+
+
+def load_arrays(path: Path, sha256: str) -> dict[str, np.ndarray]:
+    if not Path(path).is_file():
+        raise UserError(f"replay buffer file missing: {path}")
+    if file_sha256(path) != sha256:
+        raise UserError(f"replay buffer file {path} is corrupt (checksum mismatch)")
+    with np.load(path, allow_pickle=False) as data:
+        return {k: data[k] for k in data.files}
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def _first_line(err: BaseException) -> str:
@@ -81,4 +147,7 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
         raise UserError(
             f"{path} is a version {data.get('version')} checkpoint; this ddpg reads version {VERSION}"
         )
+    stored = data.pop("checksum", None)
+    if stored is None or digest(data) != stored:
+        raise UserError(f"{path} is corrupt (checksum mismatch)")
     return data

@@ -19,9 +19,33 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def _train(cfg) -> float:
-    from ddpg_cli.train import train
+    from hydra.core.hydra_config import HydraConfig
 
+    from ddpg_cli.train import resume_config, train
+
+    if cfg.resume:
+        cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
+        return train(cfg, Path(cfg.resume), resume=True)
     return train(cfg, _run_dir())
+
+
+def resume_args(args: list[str]) -> list[str]:
+    """`resume=RUN_DIR`: check it is a run dir, then run Hydra in it without rewriting .hydra/."""
+    from ddpg_cli.errors import UserError
+
+    given = [a.split("=", 1)[1] for a in args if a.startswith("resume=")]
+    if not given or not given[-1]:
+        return args
+    if any(a in ("-m", "--multirun") for a in args):
+        raise UserError("resume= continues one run; it cannot be combined with -m")
+    run_dir = Path(given[-1])
+    if not (run_dir / ".hydra" / "config.yaml").is_file():
+        raise UserError(f"resume={run_dir} is not a run directory (no .hydra/config.yaml)")
+    if not (run_dir / "checkpoints" / "last.pt").is_file():
+        raise UserError(f"resume={run_dir} has no checkpoints/last.pt to continue from")
+    extra = [f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"]
+    keys = {a.split("=", 1)[0] for a in args}
+    return [*args, *(e for e in extra if e.split("=", 1)[0] not in keys)]
 
 
 def _eval(cfg) -> float:
@@ -125,6 +149,9 @@ def _task(fn: Callable) -> Callable:
             if _multirun():
                 return math.nan
             sys.exit(err.exit_code)
+        except KeyboardInterrupt:
+            report(KeyboardInterrupt("interrupted twice: stopped at once, without a checkpoint"))
+            sys.exit(130)
         except Exception as err:
             if not _multirun():
                 raise
@@ -190,6 +217,14 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
         args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]
+    if command == "train":
+        from ddpg_cli.errors import UserError, report
+
+        try:
+            args = resume_args(args)
+        except UserError as err:
+            report(err)
+            sys.exit(err.exit_code)
     run_command(command, with_sweeper_defaults(args))
 
 

@@ -114,7 +114,9 @@ class EvalConfig:
 @dataclass
 class CheckpointConfig:
     every: int = 10_000
-    """Write checkpoints/last.pt every this many frames (and at the end)."""
+    """Write checkpoints/last.pt every this many frames (at the next episode end) and at the end."""
+    buffer: bool = True
+    """Save the replay buffer with last.pt (as .npz arrays) so a resume continues exactly."""
 
 
 @dataclass
@@ -142,6 +144,8 @@ class TrainConfig:
     """`auto` (cuda if present), `cpu` or `cuda`."""
     threads: int = 1
     """torch.set_num_threads for this run (one core is fastest for 400-300 nets at batch 64)."""
+    resume: str | None = None
+    """A run directory to continue from its checkpoints/last.pt, with its own config."""
 
 
 @dataclass

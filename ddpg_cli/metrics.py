@@ -49,10 +49,11 @@ class CSVSink:
 
 
 class TensorBoardSink:
-    def __init__(self, log_dir: Path) -> None:
+    def __init__(self, log_dir: Path, purge_step: int | None = None) -> None:
         from torch.utils.tensorboard import SummaryWriter
 
-        self._writer = SummaryWriter(log_dir=str(log_dir))
+        # purge_step drops events logged past a resumed checkpoint
+        self._writer = SummaryWriter(log_dir=str(log_dir), purge_step=purge_step)
 
     def write(self, row: dict[str, Any]) -> None:
         kind, step = row["kind"], int(row["step"])
@@ -68,10 +69,10 @@ class TensorBoardSink:
 class Metrics:
     """Fan one row out to every sink."""
 
-    def __init__(self, run_dir: Path, tensorboard: bool) -> None:
+    def __init__(self, run_dir: Path, tensorboard: bool, purge_step: int | None = None) -> None:
         self.sinks: list[Any] = [CSVSink(run_dir / "metrics.csv")]
         if tensorboard:
-            self.sinks.append(TensorBoardSink(run_dir / "tb"))
+            self.sinks.append(TensorBoardSink(run_dir / "tb", purge_step))
 
     def write(self, row: dict[str, Any]) -> None:
         for sink in self.sinks:

@@ -10,9 +10,11 @@ Steps count environment frames: with action repeat k one agent step is k frames.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
+import signal
 import socket
 import time
 from pathlib import Path
@@ -20,16 +22,24 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG
 from ddpg_cli.agent.noise import make_noise
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import to_dict
-from ddpg_cli.envs import make_env
-from ddpg_cli.errors import Diverged
-from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
-from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch, validate_train
+from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
+from ddpg_cli.errors import Diverged, UserError
+from ddpg_cli.metrics import CSV_COLUMNS, Metrics, console, progress_bar, summary_table
+from ddpg_cli.runtime import (
+    global_rng_state,
+    resolve_device,
+    seed_everything,
+    set_global_rng_state,
+    setup_torch,
+    validate_train,
+)
 
 
 def run_episodes(agent: DDPG, env: gym.Env, episodes: int, frame_hook=None) -> list[float]:
@@ -52,6 +62,60 @@ def run_episodes(agent: DDPG, env: gym.Env, episodes: int, frame_hook=None) -> l
 
 def _crossed(prev: int, now: int, every: int) -> bool:
     return now // every > prev // every
+
+
+class StopRequest:
+    """SIGINT, SIGTERM and SIGUSR1 (SLURM's pre-emption warning) ask the loop to stop after
+    the current step, checkpoint and exit 0; a second SIGINT stops at once."""
+
+    SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1")
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def _handle(self, signum, frame) -> None:
+        if self.signum is not None and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __enter__(self) -> StopRequest:
+        for name in self.SIGNALS:
+            sig = getattr(signal, name, None)
+            if sig is None:
+                continue
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: leave signals to the launcher
+                break
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+    @property
+    def name(self) -> str:
+        return signal.Signals(self.signum).name if self.signum else ""
+
+
+def truncate_metrics(path: Path, frame: int) -> int:
+    """Drop metrics.csv rows past `frame`; returns how many frames past it had been logged."""
+    if not path.is_file():
+        return 0
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames or CSV_COLUMNS
+        rows = list(reader)
+    logged = max((int(r["step"]) for r in rows), default=0)
+    kept = [r for r in rows if int(r["step"]) <= frame]
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(kept)
+    os.replace(tmp, path)
+    return max(logged - frame, 0)
 
 
 class Trainer:
@@ -77,6 +141,10 @@ class Trainer:
         self.episode = 0
         self.best_eval = -math.inf
         self.last_eval = math.nan
+        self.resumed_from: int | None = None
+        self.redone = 0
+        self.wall_offset = 0.0  # wall time already spent before a resume
+        self._start = time.perf_counter()
 
     # ---- pieces -------------------------------------------------------------------------
     def select_action(self, obs: np.ndarray) -> np.ndarray:
@@ -119,31 +187,91 @@ class Trainer:
                            f"{', '.join(bad)}; {kept}")
 
     def save(self, name: str) -> None:
+        """An agent checkpoint (what `ddpg eval` needs), e.g. best.pt."""
         self.check_finite()
         checkpoint.save(self.ckpt_dir / name, self.payload())
 
+    def save_last(self, mid_episode: bool) -> None:
+        """last.pt: everything a continuation needs, the replay buffer in its own .npz.
+
+        The buffer file is named by frame and written first; last.pt names it and its
+        checksum; older buffer files go only once the new last.pt is in place.
+        """
+        self.check_finite()
+        extra: dict = {}
+        if self.cfg.checkpoint.buffer:
+            name = f"buffer-{self.frame}.npz"
+            sha = checkpoint.save_arrays(self.ckpt_dir / name, self.buffer.state_arrays())
+            extra = {"buffer_file": name, "buffer_sha256": sha}
+        checkpoint.save(self.ckpt_dir / "last.pt", {
+            **self.payload(), **extra,
+            "mid_episode": mid_episode,
+            "wall_time": self.wall_offset + time.perf_counter() - self._start,
+            "rng": global_rng_state(),
+            "trainer_rng": self.rng.bit_generator.state,
+            "noise": self.noise.state_dict(),
+            "env_rng": env_rng_state(self.env),
+            "eval_env_rng": env_rng_state(self.eval_env),
+        })
+        for old in self.ckpt_dir.glob("buffer-*.npz"):
+            if old.name != extra.get("buffer_file"):
+                old.unlink(missing_ok=True)
+
+    def restore(self) -> None:
+        """Continue from checkpoints/last.pt: all state, the buffer, the metrics position."""
+        data = checkpoint.load(self.ckpt_dir / "last.pt", map_location=self.device)
+        if list(data["obs_shape"]) != list(self.obs_shape) or data["act_dim"] != self.act_dim:
+            raise UserError("the checkpoint's shapes do not fit this run's env")
+        self.agent.load_state_dict(data["agent"])
+        self.noise.load_state_dict(data["noise"])
+        self.rng.bit_generator.state = data["trainer_rng"]
+        set_global_rng_state(data["rng"])
+        set_env_rng_state(self.env, data["env_rng"])
+        set_env_rng_state(self.eval_env, data["eval_env_rng"])
+        self.frame, self.episode = int(data["step"]), int(data["episode"])
+        self.best_eval, self.last_eval = float(data["best_eval"]), float(data["last_eval"])
+        if "buffer_file" in data:
+            arrays = checkpoint.load_arrays(self.ckpt_dir / data["buffer_file"],
+                                            data["buffer_sha256"])
+            self.buffer.load_state_arrays(arrays)
+        self.resumed_from = self.frame
+        self.wall_offset = float(data["wall_time"])
+        self.redone = truncate_metrics(self.run_dir / "metrics.csv", self.frame)
+        note = ("" if "buffer_file" in data else
+                "; no replay buffer was saved (checkpoint.buffer=false): it starts empty")
+        console.print(f"resumed {self.run_dir} at frame {self.frame:,} from last.pt; "
+                      f"{self.redone:,} frames logged after it are redone{note}")
+
     # ---- the loop -----------------------------------------------------------------------
-    def run(self) -> float:
+    def run(self, resume: bool = False) -> float:
+        if resume:
+            self.restore()
         cfg = self.cfg
         total = int(cfg.train.steps)
-        metrics = Metrics(self.run_dir, cfg.logger.tensorboard)
-        start = time.perf_counter()
+        every = int(cfg.checkpoint.every)
+        purge = self.frame + 1 if resume else None
+        metrics = Metrics(self.run_dir, cfg.logger.tensorboard, purge_step=purge)
+        self._start = start = time.perf_counter()
+        wall0 = self.wall_offset
         obs, _ = self.env.reset()
         self.noise.reset()
         ep_return, ep_len = 0.0, 0
         stats_sum: dict[str, torch.Tensor] = {}
         n_updates = 0
-        ep_start_time, ep_start_frame = start, 0
+        ep_start_time, ep_start_frame, run_start_frame = start, self.frame, self.frame
         last_ep_return = "-"
+        pending_since: int | None = None  # a periodic last.pt waits for the episode's end
         can_update_after = max(int(cfg.agent.warmup_steps), int(cfg.agent.batch_size))
+        stop = StopRequest()
         try:
-            with progress_bar(total, cfg.logger.progress) as bar:
-                task = bar.add_task("train", total=total, sps=0.0, ep_return="-", eval_return="-")
+            with stop, progress_bar(total, cfg.logger.progress) as bar:
+                task = bar.add_task("train", total=total, completed=self.frame, sps=0.0,
+                                    ep_return="-", eval_return="-")
                 while self.frame < total:
                     action = self.select_action(obs)
                     next_obs, reward, terminated, truncated, info = self.env.step(action)
-                    self.buffer.add(obs, action, reward, next_obs, terminated,
-                                    terminated or truncated)
+                    done = terminated or truncated
+                    self.buffer.add(obs, action, reward, next_obs, terminated, done)
                     obs = next_obs
                     prev = self.frame
                     frames = info.get("frames", 1)
@@ -160,11 +288,12 @@ class Trainer:
                                 stats_sum[k] = stats_sum[k] + v if k in stats_sum else v
                             n_updates += 1
 
-                    if terminated or truncated:
+                    if done:
                         now = time.perf_counter()
                         self.episode += 1
                         row = {"step": self.frame, "kind": "train", "episode": self.episode,
-                               "wall_time": now - start, "return": ep_return, "length": ep_len,
+                               "wall_time": wall0 + now - start, "return": ep_return,
+                               "length": ep_len,
                                "sps": (self.frame - ep_start_frame) / max(now - ep_start_time, 1e-9)}
                         for k, v in stats_sum.items():
                             row[k] = float(v) / n_updates
@@ -182,32 +311,64 @@ class Trainer:
                         value = self.evaluate()
                         metrics.write({"step": self.frame, "kind": "eval",
                                        "episode": self.episode,
-                                       "wall_time": time.perf_counter() - start, "return": value,
+                                       "wall_time": wall0 + time.perf_counter() - start,
+                                       "return": value,
                                        "length": cfg.eval.episodes})
                         if value > self.best_eval:
                             self.best_eval = value
                             self.save("best.pt")
                         bar.update(task, eval_return=f"{value:.1f}")
-                    if _crossed(prev, self.frame, cfg.checkpoint.every) or final:
-                        self.save("last.pt")
+                    if _crossed(prev, self.frame, every) and pending_since is None:
+                        pending_since = self.frame
+                    overdue = pending_since is not None and self.frame - pending_since >= every
+                    if final or stop.signum or (pending_since is not None and (done or overdue)):
+                        self.save_last(mid_episode=not done)
+                        pending_since = None
                     if self.frame % 256 < frames or final:
                         elapsed = time.perf_counter() - start
-                        bar.update(task, completed=self.frame, sps=self.frame / max(elapsed, 1e-9),
+                        bar.update(task, completed=self.frame,
+                                   sps=(self.frame - run_start_frame) / max(elapsed, 1e-9),
                                    ep_return=last_ep_return)
+                    if stop.signum:
+                        break
         finally:
             metrics.close()
         elapsed = time.perf_counter() - start
+        self.interrupted = stop.name
         console.print(summary_table(f"ddpg train: {cfg.env.id}", {
             "run dir": str(self.run_dir),
-            "frames": f"{self.frame:,}",
+            "frames": f"{self.frame:,}" + (f" (resumed at {self.resumed_from:,})"
+                                           if self.resumed_from is not None else ""),
             "episodes": self.episode,
             "wall time": f"{elapsed:.1f} s",
-            "frames/s": self.frame / max(elapsed, 1e-9),
+            "frames/s": (self.frame - run_start_frame) / max(elapsed, 1e-9),
             "final eval return": self.last_eval,
             "best eval return": self.best_eval,
             "checkpoint": str(self.ckpt_dir / "last.pt"),
         }))
+        if stop.signum:
+            console.print(f"stopped by {stop.name} at frame {self.frame:,}; checkpoint written. "
+                          f"Resume with: ddpg train resume={self.run_dir}")
         return self.best_eval if cfg.train.objective == "best" else self.last_eval
+
+
+SAFE_RESUME_KEYS = ("train.steps", "logger.progress", "logger.tensorboard", "device", "threads")
+
+
+def resume_config(cfg, overrides: list[str]):
+    """The run's own config for `resume=RUN_DIR`, with only the safe overrides applied."""
+    run_dir = Path(cfg.resume)
+    stored = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    for item in overrides:
+        key = item.lstrip("+~").split("=", 1)[0]
+        if key == "resume" or key.startswith("hydra"):
+            continue
+        if key not in SAFE_RESUME_KEYS:
+            raise UserError(f"'{item}' would change the run being resumed; with resume= only "
+                            f"{', '.join(SAFE_RESUME_KEYS)} may be given")
+        OmegaConf.update(stored, key, OmegaConf.select(cfg, key))
+    stored.resume = str(run_dir)
+    return stored
 
 
 def write_status(run_dir: Path, status: str, **fields) -> None:
@@ -218,19 +379,22 @@ def write_status(run_dir: Path, status: str, **fields) -> None:
     os.replace(tmp, path)
 
 
-def train(cfg, run_dir: Path) -> float:
-    """Train as `cfg` says inside `run_dir`; returns the final eval return."""
+def train(cfg, run_dir: Path, resume: bool = False) -> float:
+    """Train as `cfg` says inside `run_dir` (continuing it with `resume`); returns the final
+    (or best: train.objective) eval return."""
     write_status(run_dir, "running", pid=os.getpid(), host=socket.gethostname())
     try:
         trainer = Trainer(cfg, run_dir)
         try:
-            value = trainer.run()
+            value = trainer.run(resume=resume)
         finally:
             trainer.env.close()
             trainer.eval_env.close()
     except BaseException as err:
         write_status(run_dir, "failed", error=f"{type(err).__name__}: {err}".splitlines()[0])
         raise
-    write_status(run_dir, "done", final_eval=value, best_eval=trainer.best_eval,
-                 frames=trainer.frame)
+    status = "interrupted" if trainer.interrupted else "done"
+    write_status(run_dir, status, final_eval=value, best_eval=trainer.best_eval,
+                 frames=trainer.frame, **({"signal": trainer.interrupted}
+                                          if trainer.interrupted else {}))
     return value

@@ -109,9 +109,10 @@ def test_multirun_sweeps(tmp_path):
     proc = run_ddpg(["train", "-m", "env=pendulum", *TINY, "train.steps=200",
                      "logger.tensorboard=false", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    for job in ("0", "1"):
-        assert (sweep / job / "metrics.csv").is_file()
-        assert (sweep / job / "checkpoints" / "last.pt").is_file()
+    jobs = sorted(p for p in sweep.iterdir() if (p / "metrics.csv").is_file())
+    assert [p.name.rsplit(",", 1)[-1] for p in jobs] == ["seed=0", "seed=1"]
+    for job in jobs:
+        assert (job / "checkpoints" / "last.pt").is_file()
 
 
 def test_shell_completion(tmp_path):

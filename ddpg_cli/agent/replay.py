@@ -2,13 +2,41 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
 
 from ddpg_cli.errors import UserError
 
 
-class ReplayBuffer:
+class RingState:
+    """Save and restore a ring buffer as plain arrays (its filled slots, position, RNG)."""
+
+    ARRAYS: tuple[str, ...] = ()
+    META: tuple[str, ...] = ("pos", "size")
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        out = {name: getattr(self, name)[: self.size] for name in self.ARRAYS}
+        out["meta"] = np.array([int(getattr(self, m)) for m in self.META], dtype=np.int64)
+        out["capacity"] = np.array(self.capacity, dtype=np.int64)
+        out["rng"] = np.array(json.dumps(self.rng.bit_generator.state))
+        return out
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        if int(arrays["capacity"]) != self.capacity:
+            raise UserError(f"the saved replay buffer has capacity {int(arrays['capacity'])}, "
+                            f"this run {self.capacity}")
+        for name, value in zip(self.META, arrays["meta"].tolist(), strict=True):
+            setattr(self, name, type(getattr(self, name))(value))
+        for name in self.ARRAYS:
+            getattr(self, name)[: self.size] = arrays[name]
+        self.rng.bit_generator.state = json.loads(str(arrays["rng"]))
+
+
+class ReplayBuffer(RingState):
+    ARRAYS = ("obs", "next_obs", "action", "reward", "terminated")
+
     def __init__(
         self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
         obs_dtype: np.dtype = np.float32,
@@ -58,7 +86,7 @@ class ReplayBuffer:
         return {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
 
 
-class FrameReplayBuffer:
+class FrameReplayBuffer(RingState):
     """Pixel replay that stores each uint8 frame once and rebuilds k-frame stacks at sampling.
 
     Slot t holds the newest frame of transition t's observation; slot t+1 then holds the
@@ -68,6 +96,9 @@ class FrameReplayBuffer:
     exactly as the FrameStack wrapper does. Slots whose frame history the ring has overwritten
     are never sampled.
     """
+
+    ARRAYS = ("frames", "action", "reward", "terminated", "back", "valid")
+    META = ("pos", "size", "_in_episode")
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
                  frame_stack: int) -> None:

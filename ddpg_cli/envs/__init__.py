@@ -6,6 +6,11 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from ddpg_cli.envs.factory import env_seed, make_env  # noqa: E402
+from ddpg_cli.envs.factory import (  # noqa: E402
+    env_rng_state,
+    env_seed,
+    make_env,
+    set_env_rng_state,
+)
 
-__all__ = ["make_env", "env_seed"]
+__all__ = ["make_env", "env_seed", "env_rng_state", "set_env_rng_state"]

@@ -157,3 +157,23 @@ def make_env(env_cfg, run_seed: int, evaluation: bool = False) -> gym.Env:
     if env_cfg.pixels:
         env = FrameStack(env, env_cfg.frame_stack)
     return env
+
+
+def env_rng_state(env: gym.Env) -> dict:
+    """The env's own random state (initial states, task noise) as plain values."""
+    base = env.unwrapped
+    if isinstance(base, DMCEnv):
+        _, keys, pos, has_gauss, cached = base.task_random.get_state()
+        return {"kind": "RandomState", "keys": keys.tolist(), "pos": int(pos),
+                "has_gauss": int(has_gauss), "cached": float(cached)}
+    return {"kind": "Generator", "state": base.np_random.bit_generator.state}
+
+
+def set_env_rng_state(env: gym.Env, state: dict) -> None:
+    base = env.unwrapped
+    if state["kind"] == "RandomState":
+        keys = np.asarray(state["keys"], dtype=np.uint32)
+        base.task_random.set_state(
+            ("MT19937", keys, state["pos"], state["has_gauss"], state["cached"]))
+    else:
+        base.np_random.bit_generator.state = state["state"]
