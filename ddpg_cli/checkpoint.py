@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ddpg_cli.errors import UserError
+from ddpg_cli.errors import DdpgError, UserError
 
 FORMAT = "ddpg-checkpoint"
 VERSION = 1
@@ -86,8 +86,8 @@ def _atomic_write(path: Path, write) -> None:
         os.replace(tmp, path)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
-        raise UserError(f"cannot write checkpoint {path}: {err.strerror or err}; "
-                        "the previous checkpoint is intact") from None
+        raise DdpgError(f"cannot write checkpoint file {path}: {err.strerror or err}; "
+                        "the checkpoint files already there are left as they were") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -161,6 +161,52 @@ def _task(fn: Callable) -> Callable:
     return task
 
 
+def compose_error_line(err: BaseException) -> str:
+    """Hydra's multi-line compose error as one line: what failed, the choices, the cause."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    head = lines[0] if lines else type(err).__name__
+    options = []
+    if any(ln.startswith("Available options") for ln in lines):
+        start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options"))
+        options = lines[start + 1:]
+        if "Config search path:" in options:
+            options = options[: options.index("Config search path:")]
+    cause = err.__cause__
+    text = head
+    if options:
+        text += "; choose one of: " + ", ".join(options)
+    if cause is not None and str(cause).strip():
+        text += f" ({str(cause).strip().splitlines()[0]})"
+    return text
+
+
+def check_composes(name: str, args: list[str]) -> None:
+    """Compose a single run's config first, so a bad override is one line and exit 2."""
+    if any(a.startswith("-") for a in args):  # --help, --cfg, -m ...: Hydra's own business
+        return
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    from ddpg_cli.config import register, register_resolvers
+    from ddpg_cli.errors import UserError
+
+    register()
+    register_resolvers()
+    overrides = [a for a in args if not a.startswith(("hydra.", "hydra/"))]
+    try:
+        with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
+            cfg = compose(config_name=name, overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as err:
+        raise UserError(compose_error_line(err)) from None
+    from omegaconf import OmegaConf
+
+    missing = sorted(OmegaConf.missing_keys(cfg))
+    if missing:
+        example = f"ddpg {name} " + " ".join(f"{k}=..." for k in missing)
+        raise UserError(f"missing required value(s): {', '.join(missing)} (e.g. {example})")
+
+
 def run_command(name: str, args: list[str]) -> None:
     import hydra
 
@@ -217,14 +263,15 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
         args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]
-    if command == "train":
-        from ddpg_cli.errors import UserError, report
+    from ddpg_cli.errors import UserError, report
 
-        try:
+    try:
+        if command == "train":
             args = resume_args(args)
-        except UserError as err:
-            report(err)
-            sys.exit(err.exit_code)
+        check_composes(command, args)
+    except UserError as err:
+        report(err)
+        sys.exit(err.exit_code)
     run_command(command, with_sweeper_defaults(args))
 
 

@@ -253,8 +253,7 @@ class Trainer:
         metrics = Metrics(self.run_dir, cfg.logger.tensorboard, purge_step=purge)
         self._start = start = time.perf_counter()
         wall0 = self.wall_offset
-        obs, _ = self.env.reset()
-        self.noise.reset()
+        obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
         ep_return, ep_len = 0.0, 0
         stats_sum: dict[str, torch.Tensor] = {}
         n_updates = 0
@@ -268,6 +267,9 @@ class Trainer:
                 task = bar.add_task("train", total=total, completed=self.frame, sps=0.0,
                                     ep_return="-", eval_return="-")
                 while self.frame < total:
+                    if obs is None:
+                        obs, _ = self.env.reset()
+                        self.noise.reset()
                     action = self.select_action(obs)
                     next_obs, reward, terminated, truncated, info = self.env.step(action)
                     done = terminated or truncated
@@ -302,8 +304,7 @@ class Trainer:
                         last_ep_return = f"{ep_return:.1f}"
                         stats_sum, n_updates = {}, 0
                         ep_start_time, ep_start_frame = now, self.frame
-                        obs, _ = self.env.reset()
-                        self.noise.reset()
+                        obs = None
                         ep_return, ep_len = 0.0, 0
 
                     final = self.frame >= total

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import pickle
 
+import numpy as np
 import pytest
 import torch
 
@@ -87,3 +88,44 @@ def test_other_version_is_refused(tmp_path):
     torch.save({"format": checkpoint.FORMAT, "version": 0}, path)
     with pytest.raises(UserError, match="version 0 checkpoint"):
         checkpoint.load(path)
+
+
+def test_bit_flips_are_detected(tmp_path):
+    """A flipped bit is refused, unless it lands where it changes nothing that loads."""
+    path = tmp_path / "last.pt"
+    w = torch.linspace(0, 1, 5000)
+    checkpoint.save(path, {"step": 1, "w": w})
+    data = bytearray(path.read_bytes())
+    start = bytes(data).find(w.numpy().tobytes()[:64])
+    assert start > 0
+    in_tensor = range(start, start + w.numel() * 4, 997)
+    for pos in [*range(0, len(data), len(data) // 40), *in_tensor]:
+        flipped = bytearray(data)
+        flipped[pos] ^= 0x10
+        bad = tmp_path / "flipped.pt"
+        bad.write_bytes(bytes(flipped))
+        try:
+            loaded = checkpoint.load(bad)
+        except UserError:
+            continue
+        assert pos not in in_tensor, f"a flip in the tensor data at byte {pos} went unnoticed"
+        assert loaded["step"] == 1 and torch.equal(loaded["w"], w)
+
+
+def test_checksum_covers_tensor_values(tmp_path):
+    path = tmp_path / "c.pt"
+    checkpoint.save(path, {"w": torch.zeros(10)})
+    raw = torch.load(path, weights_only=True)
+    raw["w"][3] = 1.0  # a tampered value with the old checksum
+    torch.save(raw, path)
+    with pytest.raises(UserError, match="corrupt"):
+        checkpoint.load(path)
+
+
+def test_buffer_arrays_round_trip_and_detect_corruption(tmp_path):
+    arrays = {"obs": np.arange(12, dtype=np.float32).reshape(4, 3), "rng": np.array("{}")}
+    sha = checkpoint.save_arrays(tmp_path / "b.npz", arrays)
+    back = checkpoint.load_arrays(tmp_path / "b.npz", sha)
+    np.testing.assert_array_equal(back["obs"], arrays["obs"])
+    with pytest.raises(UserError, match="corrupt"):
+        checkpoint.load_arrays(tmp_path / "b.npz", "0" * 64)

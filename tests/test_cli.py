@@ -140,6 +140,17 @@ def test_shell_completion(tmp_path):
         (["agent.tau=0"], "agent.tau=0"),
         (["agent.gamma=1.0"], "agent.gamma=1.0"),
         (["train.steps=-5"], "train.steps=-5"),
+        (["train.steps=0"], "train.steps=0 is out of range; allowed: > 0"),
+        (["agent.batch_size=0"], "agent.batch_size=0"),
+        (["buffer.capacity=0"], "buffer.capacity=0"),
+        (["agent.tau=1.5"], "agent.tau=1.5 is out of range; allowed: (0, 1]"),
+        (["agent.gamma=-0.1"], "allowed: [0, 1)"),
+        (["agent.taux=0.1"], "Could not override 'agent.taux'"),
+        (["agent.tau=fast"], "agent.tau=fast"),
+        (["noise=pink"], "Could not find 'noise/pink'; choose one of: gaussian, none, ou"),
+        (["env=gym"], "missing required value(s): env.id"),
+        (["env=pendulum", "env.pixels=true"], "env.pixels=true is supported for dm_control"),
+        (["buffer.capacity=1000000000000"], "buffer.capacity=1000000000000 but only"),
     ],
 )
 def test_train_user_errors(tmp_path, args, message):
@@ -148,9 +159,15 @@ def test_train_user_errors(tmp_path, args, message):
 
 
 def test_unknown_env_option_lists_choices(tmp_path):
-    proc = run_ddpg(["train", "env=cartpol"], tmp_path)
-    assert proc.returncode != 0 and "Traceback" not in proc.stderr
-    assert "cartpole_swingup" in proc.stderr and "Could not find 'env/cartpol'" in proc.stderr
+    line = one_error_line(run_ddpg(["train", "env=cartpol"], tmp_path))
+    assert "Could not find 'env/cartpol'" in line and "cartpole_swingup" in line
+    assert not (tmp_path / "outputs").exists()  # a compose error leaves no run dir
+
+
+def test_failed_start_marks_the_run_dir(tmp_path):
+    one_error_line(run_ddpg(["train", "agent.tau=0", f"hydra.run.dir={tmp_path}/r"], tmp_path))
+    status = json.loads((tmp_path / "r" / "status.json").read_text())
+    assert status["status"] == "failed" and "agent.tau=0" in status["error"]
 
 
 def test_eval_user_errors(tiny_run, tmp_path):

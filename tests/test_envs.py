@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium import spaces
 
 from ddpg_cli.envs import make_env
 from ddpg_cli.envs.dmc import rescale_action
@@ -102,3 +104,24 @@ def test_action_repeat_counts_frames():
 def test_bad_envs_are_user_errors(overrides, message):
     with pytest.raises(UserError, match=message):
         make_env(env_cfg(*overrides), run_seed=0)
+
+
+class _Unbounded(gym.Env):
+    observation_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    action_space = spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float32)
+
+    def __init__(self, render_mode=None):
+        self.render_mode = render_mode
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(2, dtype=np.float32), {}
+
+    def step(self, action):
+        return np.zeros(2, dtype=np.float32), 0.0, False, False, {}
+
+
+def test_unbounded_action_space_is_refused():
+    gym.register(id="UnboundedTest-v0", entry_point=_Unbounded, max_episode_steps=10)
+    with pytest.raises(UserError, match="unbounded action space"):
+        make_env(env_cfg("env=gym", "env.id=UnboundedTest-v0"), run_seed=0)

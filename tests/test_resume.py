@@ -1,0 +1,204 @@
+"""Runs that survive: kill -9 and resume, signals, determinism, divergence, full disks."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import random
+import resource
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from ddpg_cli import checkpoint
+from ddpg_cli.errors import Diverged
+from ddpg_cli.train import Trainer
+from tests.conftest import DDPG, REPO, compose, run_ddpg
+
+SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
+         "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
+         "network.hidden_sizes=[64,64]"]
+CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
+
+
+def curve(run_dir: Path) -> list[tuple]:
+    """metrics.csv without the wall-clock columns."""
+    rows = csv.DictReader((run_dir / "metrics.csv").open())
+    return [tuple(r[c] for c in CURVE) for r in rows]
+
+
+def start(args: list[str], cwd: Path, env: dict | None = None) -> subprocess.Popen:
+    full = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **(env or {})}
+    return subprocess.Popen([*DDPG, *args], cwd=cwd, env=full, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(pred, timeout: float = 120, every: float = 0.002) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if pred():
+            return True
+        time.sleep(every)
+    return False
+
+
+def last_step(run_dir: Path) -> int:
+    return int(torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["step"])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    """An uninterrupted run of 2400 frames."""
+    tmp = tmp_path_factory.mktemp("ref")
+    proc = run_ddpg(["train", *SMALL, "train.steps=2400", f"hydra.run.dir={tmp}/ref"], tmp)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return tmp / "ref"
+
+
+def test_same_seed_same_curve_bit_for_bit(reference, tmp_path):
+    proc = run_ddpg(["train", *SMALL, "train.steps=2400", f"hydra.run.dir={tmp_path}/again"],
+                    tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert curve(tmp_path / "again") == curve(reference)
+    proc = run_ddpg(["train", *SMALL, "train.steps=2400", "seed=1",
+                     f"hydra.run.dir={tmp_path}/other"], tmp_path)
+    assert curve(tmp_path / "other") != curve(reference)
+
+
+def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp_path):
+    run_dir = tmp_path / "killed"
+    rng = random.Random(0)
+    kills, during_write = 0, 0
+    args = ["train", *SMALL, "train.steps=2400", f"hydra.run.dir={run_dir}"]
+    while kills < 6:
+        write_kill = kills == 2  # this one lands inside a checkpoint write
+        env = {"DDPG_SAVE_DELAY_S": "0.5"} if write_kill else None
+        before = last_step(run_dir) if (run_dir / "checkpoints" / "last.pt").exists() else -1
+        child = start(args, tmp_path, env)
+        ckpts = run_dir / "checkpoints"
+        if write_kill:
+            assert wait_for(lambda c=ckpts: any(c.glob(".*.tmp")))
+            during_write += 1
+        else:
+            wait_for(lambda c=ckpts, b=before: (c / "last.pt").exists() and last_step(run_dir) > b)
+            time.sleep(rng.uniform(0.0, 1.5))
+        child.send_signal(signal.SIGKILL)
+        child.communicate()
+        kills += 1
+        args = ["train", f"resume={run_dir}"]
+        assert checkpoint.load(ckpts / "last.pt")["step"] >= 0  # always a complete last.pt
+    assert during_write == 1
+    proc = run_ddpg(args, tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "resumed" in proc.stderr and "frames logged after it are redone" in proc.stderr
+    assert curve(run_dir) == curve(reference)
+    assert sorted((ckpts).glob("buffer-*.npz")) == [ckpts / "buffer-2400.npz"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
+    run_dir = tmp_path / "sig"
+    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path)
+    assert wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists())
+    child.send_signal(sig)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 0, err[-2000:]
+    assert f"Resume with: ddpg train resume={run_dir}" in err.replace("\n", "")
+    status = json.loads((run_dir / "status.json").read_text())
+    assert status["status"] == "interrupted" and status["signal"] == signal.Signals(sig).name
+    stopped = last_step(run_dir)
+    assert stopped == status["frames"]
+    target = stopped + 600
+    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={target}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = curve(run_dir)
+    keys = [(r[0], r[1]) for r in rows]
+    assert len(keys) == len(set(keys))  # no step logged twice
+    assert max(int(r[0]) for r in rows) == target
+    assert json.loads((run_dir / "status.json").read_text())["status"] == "done"
+
+
+def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
+    run_dir = tmp_path / "twice"
+    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path,
+                  {"DDPG_SAVE_DELAY_S": "1.5"})
+    ckpts = run_dir / "checkpoints"
+    assert wait_for(lambda: (ckpts / "last.pt").exists(), every=0.01)
+    assert wait_for(lambda: not any(ckpts.glob(".*.tmp")), every=0.01)
+    good = last_step(run_dir)
+    child.send_signal(signal.SIGINT)
+    assert wait_for(lambda: any(ckpts.glob(".*.tmp")))  # its checkpoint is being written
+    child.send_signal(signal.SIGINT)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 130 and "interrupted twice" in err
+    assert "Traceback" not in err
+    assert last_step(run_dir) == good and not any(ckpts.glob(".*.tmp"))
+
+
+def test_divergence_stops_with_a_clear_error(tmp_path):
+    proc = run_ddpg(["train", *SMALL, "train.steps=1000", "agent.critic_lr=1e15",
+                     "agent.actor_lr=1e15", f"hydra.run.dir={tmp_path}/nan"], tmp_path)
+    assert proc.returncode == 3 and "Traceback" not in proc.stderr
+    assert "ddpg: error: training diverged at frame" in proc.stderr
+    assert json.loads((tmp_path / "nan" / "status.json").read_text())["status"] == "failed"
+
+
+def test_non_finite_parameters_never_reach_a_checkpoint(tmp_path):
+    cfg = compose([*SMALL, "train.steps=400"])
+    trainer = Trainer(cfg, tmp_path)
+    trainer.save_last(mid_episode=False)
+    good = (tmp_path / "checkpoints" / "last.pt").read_bytes()
+    with torch.no_grad():
+        next(trainer.agent.critic.parameters()).view(-1)[0] = float("nan")
+    with pytest.raises(Diverged, match="critic parameters; last good checkpoint"):
+        trainer.save_last(mid_episode=False)
+    assert (tmp_path / "checkpoints" / "last.pt").read_bytes() == good
+
+
+def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(tmp_path):
+    run_dir = tmp_path / "full"
+    limit = 120_000  # bytes per file: last.pt (16-16 nets) fits, the buffer file outgrows it
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([*DDPG, "train", *SMALL, "network.hidden_sizes=[16,16]",
+                           "train.steps=20000", "eval.every=100000", f"hydra.run.dir={run_dir}"],
+                          cwd=tmp_path, env=env,
+                          capture_output=True, text=True, preexec_fn=small_files, timeout=300)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    line = [ln for ln in proc.stderr.splitlines() if ln.startswith("ddpg: error:")]
+    assert len(line) == 1 and "cannot write checkpoint file" in line[0]
+    assert "File too large" in line[0] and "left as they were" in line[0]
+    data = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    assert 0 < data["step"] < 20000
+    assert not list((run_dir / "checkpoints").glob(".*.tmp"))
+    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={data['step'] + 400}"],
+                    tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["agent.tau=0.1"], "'agent.tau=0.1' would change the run being resumed"),
+        (["env=cartpole_swingup"], "'env=cartpole_swingup' would change the run"),
+    ],
+)
+def test_resume_refuses_overrides_that_change_the_run(reference, tmp_path, args, message):
+    proc = run_ddpg(["train", f"resume={reference}", *args], tmp_path)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_resume_dir_must_be_a_run_dir(tmp_path):
+    proc = run_ddpg(["train", f"resume={tmp_path}"], tmp_path)
+    assert proc.returncode == 2
+    assert f"resume={tmp_path} is not a run directory" in proc.stderr
+    assert not (tmp_path / "outputs").exists()  # nothing half-written
