@@ -376,6 +376,8 @@ def write_status(run_dir: Path, status: str, **fields) -> None:
     """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
     path = Path(run_dir) / "status.json"
     tmp = path.with_suffix(".json.tmp")
+    fields = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+              for k, v in fields.items()}  # strict JSON: no NaN or Infinity
     tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
     os.replace(tmp, path)
 
