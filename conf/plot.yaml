@@ -2,6 +2,7 @@
 defaults:
   - plot_schema
   - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
   - _self_
 
 group_by: variant

@@ -2,6 +2,7 @@
 defaults:
   - summarize_schema
   - override hydra/job_logging: none
+  - override hydra/hydra_logging: none
   - _self_
 
 by: null

@@ -1,0 +1,4 @@
+- variant=pixels
+- env=cartpole_balance
+- seed=0
+- +experiment=paper_variants_small

@@ -1,0 +1,4 @@
+- variant=target
+- env=cartpole_balance
+- seed=1
+- +experiment=paper_variants_small

@@ -1,0 +1,4 @@
+- variant=dpg_bn
+- env=cartpole_swingup
+- seed=2
+- +experiment=paper_variants_small

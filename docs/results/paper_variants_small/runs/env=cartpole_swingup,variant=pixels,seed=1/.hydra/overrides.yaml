@@ -1,0 +1,4 @@
+- variant=pixels
+- env=cartpole_swingup
+- seed=1
+- +experiment=paper_variants_small

@@ -1,0 +1,4 @@
+- variant=target
+- env=cartpole_swingup
+- seed=2
+- +experiment=paper_variants_small
