@@ -94,6 +94,20 @@ def with_sweeper_defaults(args: list[str]) -> list[str]:
     return args
 
 
+# Keys that take a comma-separated list (Hydra would read `a,b` as a sweep): quoted for it.
+LIST_KEYS = {"plot": ("group_by",), "summarize": ("by",)}
+
+
+def quote_lists(command: str, args: list[str]) -> list[str]:
+    out = []
+    for arg in args:
+        key, eq, value = arg.partition("=")
+        if eq and key in LIST_KEYS.get(command, ()) and "," in value and value[:1] not in "'\"":
+            arg = f"{key}='{value}'"
+        out.append(arg)
+    return out
+
+
 # Commands whose first bare argument (no `=`, no leading `-`) is this key.
 POSITIONAL = {"plot": "dir", "summarize": "dir"}
 
@@ -263,6 +277,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(2)
     if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
         args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]
+    args = quote_lists(command, args)
     from ddpg_cli.errors import UserError, report
 
     try:

@@ -1,0 +1,5 @@
+- agent.tau=0.001
+- noise=gaussian
+- noise.sigma=0.1
+- seed=2
+- +experiment=tau_noise_sweep

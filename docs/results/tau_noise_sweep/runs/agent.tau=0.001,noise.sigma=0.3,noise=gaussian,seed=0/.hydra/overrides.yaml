@@ -1,0 +1,5 @@
+- agent.tau=0.001
+- noise=gaussian
+- noise.sigma=0.3
+- seed=0
+- +experiment=tau_noise_sweep

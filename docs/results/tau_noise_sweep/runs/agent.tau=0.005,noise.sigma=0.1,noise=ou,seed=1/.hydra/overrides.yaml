@@ -1,0 +1,5 @@
+- agent.tau=0.005
+- noise=ou
+- noise.sigma=0.1
+- seed=1
+- +experiment=tau_noise_sweep

@@ -1,0 +1,5 @@
+- agent.tau=0.005
+- noise=gaussian
+- noise.sigma=0.3
+- seed=2
+- +experiment=tau_noise_sweep

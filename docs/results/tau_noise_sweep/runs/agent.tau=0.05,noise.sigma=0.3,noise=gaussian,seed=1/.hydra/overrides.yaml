@@ -1,0 +1,5 @@
+- agent.tau=0.05
+- noise=gaussian
+- noise.sigma=0.3
+- seed=1
+- +experiment=tau_noise_sweep
