@@ -22,8 +22,8 @@ def sweep(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("plot")
     root = tmp / "sweep"
     proc = run_ddpg(["train", "-m", "env=cartpole_balance", *TINY, "logger.tensorboard=false",
-                     "variant=target,target_bn", "seed=0,1", f"hydra.sweep.dir={root}",
-                     "hydra.sweep.subdir=${hydra.job.override_dirname}"], tmp, timeout=600)
+                     "variant=target,target_bn", "seed=0,1", f"hydra.sweep.dir={root}"], tmp,
+                    timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     crashed = root / "crashed"
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
@@ -68,7 +68,8 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     rows = {r["group"]: r for r in csv.DictReader((sweep / "scores.csv").open())}
     assert set(rows) == {"target", "target_bn"}
     for group, extra in (("target_bn", []), ("target", ["crashed"])):
-        dirs = sorted(sweep.glob(f"*,variant={group}")) + [sweep / e for e in extra]
+        dirs = [p for p in sorted(sweep.iterdir()) if f"variant={group}" in p.name.split(",")]
+        dirs += [sweep / e for e in extra]
         finals = np.array([final_evals(d) for d in dirs])
         row = rows[group]
         assert int(row["runs"]) == len(dirs)
