@@ -78,10 +78,10 @@ def evaluate(cfg, run_dir: Path) -> float:
         returns = []
         if cfg.video:
             recorder = VideoRecorder(cfg.video_size)
-            returns += run_episodes(agent, env, 1, frame_hook=recorder)
+            returns += run_episodes(agent.act, env, 1, frame_hook=recorder)
             video_path = Path(run_dir) / "videos" / "eval.mp4"
             recorder.save(video_path)
-        returns += run_episodes(agent, env, cfg.episodes - len(returns))
+        returns += run_episodes(agent.act, env, cfg.episodes - len(returns))
     finally:
         env.close()
     result = {

@@ -43,21 +43,15 @@ def group_key(run: Run, keys: list[str]) -> str:
 def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
     """Mean return of uniform random actions in [-1, 1] (state observations)."""
     from ddpg_cli.envs import make_env
+    from ddpg_cli.train import run_episodes
 
     cfg = OmegaConf.merge(env_cfg, {"pixels": False, "seed": None})
     env = make_env(cfg, run_seed=seed)
     rng = np.random.default_rng(seed)
-    returns = []
+    shape = env.action_space.shape
     try:
-        for _ in range(episodes):
-            env.reset()
-            total, done = 0.0, False
-            while not done:
-                action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
-                _, reward, terminated, truncated, _ = env.step(action)
-                total += reward
-                done = terminated or truncated
-            returns.append(total)
+        returns = run_episodes(lambda _: rng.uniform(-1, 1, shape).astype(np.float32), env,
+                               episodes)
     finally:
         env.close()
     return float(np.mean(returns))

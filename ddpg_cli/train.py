@@ -17,6 +17,7 @@ import os
 import signal
 import socket
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
@@ -42,8 +43,9 @@ from ddpg_cli.runtime import (
 )
 
 
-def run_episodes(agent: DDPG, env: gym.Env, episodes: int, frame_hook=None) -> list[float]:
-    """Deterministic episodes (no noise); `frame_hook(env)` is called after each reset/step."""
+def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int,
+                 frame_hook=None) -> list[float]:
+    """Episode returns of `policy(obs) -> action`; `frame_hook(env)` runs after each reset/step."""
     returns = []
     for _ in range(episodes):
         obs, _ = env.reset()
@@ -51,7 +53,7 @@ def run_episodes(agent: DDPG, env: gym.Env, episodes: int, frame_hook=None) -> l
             frame_hook(env)
         total, done = 0.0, False
         while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs))
+            obs, reward, terminated, truncated, _ = env.step(policy(obs))
             if frame_hook:
                 frame_hook(env)
             total += reward
@@ -154,7 +156,7 @@ class Trainer:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def evaluate(self) -> float:
-        returns = run_episodes(self.agent, self.eval_env, self.cfg.eval.episodes)
+        returns = run_episodes(self.agent.act, self.eval_env, self.cfg.eval.episodes)
         self.last_eval = float(np.mean(returns))
         return self.last_eval
 
