@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ddpg_cli.errors import DdpgError, UserError
+from ddpg_cli.errors import DdpgError, UserError, first_line
 
 FORMAT = "ddpg-checkpoint"
 VERSION = 1
@@ -124,11 +124,6 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _first_line(err: BaseException) -> str:
-    text = str(err).strip()
-    return text.splitlines()[0] if text else type(err).__name__
-
-
 def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Load a checkpoint with `weights_only=True`; anything else is refused with one line."""
     path = Path(path)
@@ -137,10 +132,10 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> d
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
-        reason = _first_line(err)
+        reason = first_line(err)
         raise UserError(f"refusing to load {path}: not a plain-tensor checkpoint ({reason})") from None
     except Exception as err:  # a damaged file can fail anywhere inside the unpickler
-        raise UserError(f"cannot read checkpoint {path}: {_first_line(err)}") from None
+        raise UserError(f"cannot read checkpoint {path}: {first_line(err)}") from None
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise UserError(f"{path} is not a ddpg checkpoint")
     if data.get("version") != VERSION:

@@ -57,10 +57,6 @@ def _eval(cfg) -> float:
 def _plot(cfg) -> float:
     from ddpg_cli.plot import plot
 
-    if cfg.band not in ("std", "minmax"):
-        from ddpg_cli.errors import UserError
-
-        raise UserError(f"band={cfg.band} is not allowed; choose std or minmax")
     return plot(cfg)
 
 
@@ -185,12 +181,14 @@ def compose_error_line(err: BaseException) -> str:
         options = lines[start + 1:]
         if "Config search path:" in options:
             options = options[: options.index("Config search path:")]
+    from ddpg_cli.errors import first_line
+
     cause = err.__cause__
     text = head
     if options:
         text += "; choose one of: " + ", ".join(options)
     if cause is not None and str(cause).strip():
-        text += f" ({str(cause).strip().splitlines()[0]})"
+        text += f" ({first_line(cause)})"
     return text
 
 

@@ -23,6 +23,11 @@ class Diverged(DdpgError):
     exit_code = 3
 
 
+def first_line(err: BaseException) -> str:
+    """An exception's message cut to its first line (its type's name if it has none)."""
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
 def report(err: BaseException) -> None:
-    text = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-    print(f"ddpg: error: {text}", file=sys.stderr, flush=True)
+    print(f"ddpg: error: {first_line(err)}", file=sys.stderr, flush=True)

@@ -22,6 +22,7 @@ from rich.table import Table
 
 from ddpg_cli.metrics import console
 from ddpg_cli.runs import Run, find_runs
+from ddpg_cli.runtime import check_choice
 
 # Fig. 2: DPG with BN, no target (light grey); target (dark grey); target + BN (green);
 # target from pixels (blue).
@@ -204,6 +205,7 @@ def print_scores(rows: list[dict]) -> None:
 
 
 def plot(cfg) -> float:
+    check_choice("band", cfg.band, ("std", "minmax"))
     root = Path(cfg.dir)
     keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
     runs = find_runs(root)

@@ -70,6 +70,12 @@ def check_range(key: str, value, low, high=None, low_open=False, high_open=False
     raise UserError(f"{key}={value} is out of range; allowed: {allowed}")
 
 
+def check_choice(key: str, value, allowed: tuple[str, ...]) -> None:
+    """Fail with one line naming `key` if `value` is not one of `allowed`."""
+    if value not in allowed:
+        raise UserError(f"{key}='{value}' is not allowed; choose one of: {', '.join(allowed)}")
+
+
 def validate_train(cfg) -> None:
     check_range("train.steps", cfg.train.steps, low=0, low_open=True)
     check_range("agent.batch_size", cfg.agent.batch_size, low=0, low_open=True)
@@ -91,10 +97,7 @@ def validate_train(cfg) -> None:
                                 ("network.kind", ("mlp", "conv")),
                                 ("env.suite", ("dm_control", "gym")),
                                 ("train.objective", ("final", "best"))):
-        value = OmegaConf.select(cfg, choice_key)
-        if value not in allowed:
-            raise UserError(f"{choice_key}='{value}' is not allowed; choose one of: "
-                            + ", ".join(allowed))
+        check_choice(choice_key, OmegaConf.select(cfg, choice_key), allowed)
     if len(cfg.network.hidden_sizes) < 2 or min(cfg.network.hidden_sizes) < 1:
         raise UserError("network.hidden_sizes needs at least two positive sizes "
                         f"(the action enters the critic's 2nd layer), got {list(cfg.network.hidden_sizes)}")

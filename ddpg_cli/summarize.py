@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 from rich.table import Table
 
-from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console
 from ddpg_cli.runs import Run, find_runs
+from ddpg_cli.runtime import check_choice
 
 
 def varying_keys(runs: list[Run]) -> list[str]:
@@ -58,8 +58,7 @@ def _f(x: float, digits: int = 1) -> str:
 
 
 def summarize(cfg) -> float:
-    if cfg.objective not in ("final", "best"):
-        raise UserError(f"objective={cfg.objective} is not allowed; choose final or best")
+    check_choice("objective", cfg.objective, ("final", "best"))
     root = Path(cfg.dir)
     runs = find_runs(root)
     keys = ([k.strip() for k in str(cfg.by).split(",") if k.strip()] if cfg.by
