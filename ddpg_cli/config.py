@@ -55,6 +55,11 @@ class AgentConfig:
     """Gradient updates per agent step once warm-up is over."""
     target_networks: bool = True
     """Keep target copies of actor and critic; false bootstraps from the online networks."""
+    fused: bool = True
+    """MLP networks: the hand-written update (same arithmetic, ~2x faster on a CPU);
+    false: the plain autograd + torch.optim update. Conv networks always use autograd."""
+    compile: bool = False
+    """torch.compile the autograd update (used instead of the fused one)."""
 
 
 @dataclass
@@ -90,9 +95,18 @@ class NoiseConfig:
 @dataclass
 class BufferConfig:
     kind: str = "uniform"
-    """`uniform`: a preallocated ring buffer sampled uniformly."""
+    """`uniform`: a preallocated ring buffer sampled uniformly; `prioritized`: the same
+    storage sampled proportionally to |TD error| (a sum tree)."""
     capacity: int = 1_000_000
     """Transitions kept; the oldest is overwritten first."""
+    n_step: int = 1
+    """n-step returns: store sum_k gamma^k r over up to n steps and bootstrap with gamma^n."""
+    alpha: float = 0.6
+    """prioritized: P(i) proportional to priority^alpha (0 = uniform)."""
+    beta0: float = 0.4
+    """prioritized: importance-weight exponent at the start, annealed linearly to 1."""
+    eps: float = 1e-6
+    """prioritized: priority = |TD error| + eps, so no transition is never sampled."""
 
 
 @dataclass

@@ -26,7 +26,7 @@ import torch
 from omegaconf import OmegaConf
 
 from ddpg_cli import checkpoint
-from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.agent.ddpg import DDPG, STATS
 from ddpg_cli.agent.noise import make_noise
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import to_dict
@@ -136,8 +136,10 @@ class Trainer:
         self.agent = DDPG(cfg.agent, cfg.network, self.obs_shape, self.act_dim, self.device)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
         self.buffer = make_buffer(cfg.buffer, self.obs_shape, self.act_dim, cfg.seed + 2, obs_dtype,
-                                  frame_stack=cfg.env.frame_stack if cfg.env.pixels else None)
+                                  frame_stack=cfg.env.frame_stack if cfg.env.pixels else None,
+                                  gamma=float(cfg.agent.gamma))
         self.rng = np.random.default_rng(cfg.seed + 3)
+        self.warmup_steps = int(cfg.agent.warmup_steps)  # read in the hot loop: no OmegaConf
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.frame = 0
         self.episode = 0
@@ -150,7 +152,7 @@ class Trainer:
 
     # ---- pieces -------------------------------------------------------------------------
     def select_action(self, obs: np.ndarray) -> np.ndarray:
-        if self.frame < self.cfg.agent.warmup_steps:
+        if self.frame < self.warmup_steps:
             return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         action = self.agent.act(obs) + self.noise.sample()
         return np.clip(action, -1.0, 1.0).astype(np.float32)
@@ -257,12 +259,16 @@ class Trainer:
         wall0 = self.wall_offset
         obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
         ep_return, ep_len = 0.0, 0
-        stats_sum: dict[str, torch.Tensor] = {}
-        n_updates = 0
+        stats_sum = torch.zeros(len(STATS), device=self.device)  # summed on device, read
+        n_updates = 0                                             # once an episode
         ep_start_time, ep_start_frame, run_start_frame = start, self.frame, self.frame
         last_ep_return = "-"
         pending_since: int | None = None  # a periodic last.pt waits for the episode's end
         can_update_after = max(int(cfg.agent.warmup_steps), int(cfg.agent.batch_size))
+        # plain ints: an OmegaConf lookup per step costs as much as the env step
+        updates_per_step, batch_size = int(cfg.agent.updates_per_step), int(cfg.agent.batch_size)
+        eval_every = int(cfg.eval.every)
+        prioritized = self.buffer.prioritized
         stop = StopRequest()
         try:
             with stop, progress_bar(total, cfg.logger.progress) as bar:
@@ -284,12 +290,12 @@ class Trainer:
                     ep_len += frames
 
                     if self.frame >= can_update_after:
-                        for _ in range(cfg.agent.updates_per_step):
-                            stats = self.agent.update(
-                                self.buffer.sample(cfg.agent.batch_size, self.device)
+                        for _ in range(updates_per_step):
+                            stats_sum += self.agent.update(
+                                self.buffer.sample(batch_size, self.device, self.frame / total)
                             )
-                            for k, v in stats.items():
-                                stats_sum[k] = stats_sum[k] + v if k in stats_sum else v
+                            if prioritized:
+                                self.buffer.update_priorities(self.agent.td_error.abs())
                             n_updates += 1
 
                     if done:
@@ -299,18 +305,19 @@ class Trainer:
                                "wall_time": wall0 + now - start, "return": ep_return,
                                "length": ep_len,
                                "sps": (self.frame - ep_start_frame) / max(now - ep_start_time, 1e-9)}
-                        for k, v in stats_sum.items():
-                            row[k] = float(v) / n_updates
+                        if n_updates:
+                            row |= dict(zip(STATS, (stats_sum / n_updates).tolist(), strict=True))
                         metrics.write(row)
                         self.check_finite(row)
                         last_ep_return = f"{ep_return:.1f}"
-                        stats_sum, n_updates = {}, 0
+                        stats_sum.zero_()
+                        n_updates = 0
                         ep_start_time, ep_start_frame = now, self.frame
                         obs = None
                         ep_return, ep_len = 0.0, 0
 
                     final = self.frame >= total
-                    if _crossed(prev, self.frame, cfg.eval.every) or final:
+                    if _crossed(prev, self.frame, eval_every) or final:
                         value = self.evaluate()
                         metrics.write({"step": self.frame, "kind": "eval",
                                        "episode": self.episode,

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.agent.ddpg import DDPG, STATS
 from ddpg_cli.agent.networks import build_networks
 from ddpg_cli.agent.noise import GaussianNoise, OUNoise, make_noise
 from ddpg_cli.agent.replay import ReplayBuffer
@@ -157,12 +157,14 @@ def test_soft_update_is_polyak_average():
         torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
 
 
-def test_update_matches_plain_reference():
+@pytest.mark.parametrize("fused", ["true", "false"])
+def test_update_matches_plain_reference(fused):
     """The agent's update computes the paper's losses: compare with a hand-written one."""
-    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
+    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0",
+                      f"agent.fused={fused}")
     ref = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
     b = random_batch()
-    stats = agent.update(b)
+    stats = dict(zip(STATS, agent.update(b), strict=True))
     with torch.no_grad():
         y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref.critic_target(
             b["next_obs"], ref.actor_target(b["next_obs"]))
@@ -182,6 +184,48 @@ def test_update_matches_plain_reference():
     aopt.step()
     for p, q in zip(agent.actor.parameters(), ref.actor.parameters(), strict=True):
         torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
+
+
+@pytest.mark.parametrize("overrides", [
+    [], ["network.batch_norm=false"], ["variant=dpg"], ["variant=dpg_bn"],
+    ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
+])
+def test_fused_update_equals_autograd_update(overrides):
+    """agent.fused=true computes what the autograd + torch.optim update computes.
+
+    30 updates on random batches from the same initial networks; every parameter, batch-norm
+    buffer, target and Adam moment agrees to 2e-6 absolute (float32 rounding: the fused
+    update sums the critic's second layer in another order), and the returned losses too.
+    """
+    fused = agent_for(*overrides, "agent.fused=true")
+    plain = agent_for(*overrides, "agent.fused=false")
+    assert fused.fused and not plain.fused
+    for i in range(30):
+        b = random_batch(seed=i)
+        b["terminated"][: 5] = 1.0
+        torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
+    for name, module in plain.modules().items():
+        other = fused.modules()[name].state_dict()
+        for key, value in module.state_dict().items():
+            torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
+    for opt_name in ("actor_opt", "critic_opt"):
+        state = getattr(plain, opt_name).state_dict()["state"]
+        moments = getattr(fused, opt_name).state_dict()
+        assert float(moments["step"]) == float(state[0]["step"]) == 30
+        for key in ("exp_avg", "exp_avg_sq"):
+            flat = torch.cat([state[i][key].reshape(-1) for i in sorted(state)])
+            torch.testing.assert_close(moments[key], flat, atol=1e-7, rtol=1e-4)
+
+
+def test_fused_act_equals_the_actor_in_eval_mode():
+    agent = agent_for("agent.fused=true")
+    agent.update(random_batch())  # running statistics away from their initial values
+    obs = np.random.default_rng(0).standard_normal(OBS).astype(np.float32)
+    agent.actor.eval()
+    with torch.no_grad():
+        expect = agent.actor(torch.from_numpy(obs).unsqueeze(0)).squeeze(0).numpy()
+    agent.actor.train()
+    np.testing.assert_allclose(agent.act(obs), expect, atol=1e-6)
 
 
 def test_no_target_networks_bootstraps_from_online_nets():

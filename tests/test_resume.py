@@ -23,6 +23,9 @@ from tests.conftest import DDPG, REPO, compose, run_ddpg
 SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
          "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
          "network.hidden_sizes=[64,64]"]
+# long enough that six kills land before the run ends: the fused update runs these small
+# networks at ~600 frames/s
+STEPS = 6000
 CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
 
 
@@ -53,19 +56,19 @@ def last_step(run_dir: Path) -> int:
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
-    """An uninterrupted run of 2400 frames."""
+    """An uninterrupted run of STEPS frames."""
     tmp = tmp_path_factory.mktemp("ref")
-    proc = run_ddpg(["train", *SMALL, "train.steps=2400", f"hydra.run.dir={tmp}/ref"], tmp)
+    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp}/ref"], tmp)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return tmp / "ref"
 
 
 def test_same_seed_same_curve_bit_for_bit(reference, tmp_path):
-    proc = run_ddpg(["train", *SMALL, "train.steps=2400", f"hydra.run.dir={tmp_path}/again"],
+    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp_path}/again"],
                     tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert curve(tmp_path / "again") == curve(reference)
-    proc = run_ddpg(["train", *SMALL, "train.steps=2400", "seed=1",
+    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", "seed=1",
                      f"hydra.run.dir={tmp_path}/other"], tmp_path)
     assert curve(tmp_path / "other") != curve(reference)
 
@@ -74,7 +77,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
     run_dir = tmp_path / "killed"
     rng = random.Random(0)
     kills, during_write = 0, 0
-    args = ["train", *SMALL, "train.steps=2400", f"hydra.run.dir={run_dir}"]
+    args = ["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={run_dir}"]
     while kills < 6:
         write_kill = kills == 2  # this one lands inside a checkpoint write
         env = {"DDPG_SAVE_DELAY_S": "0.5"} if write_kill else None
@@ -86,7 +89,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
             during_write += 1
         else:
             wait_for(lambda c=ckpts, b=before: (c / "last.pt").exists() and last_step(run_dir) > b)
-            time.sleep(rng.uniform(0.0, 1.5))
+            time.sleep(rng.uniform(0.0, 0.8))
         child.send_signal(signal.SIGKILL)
         child.communicate()
         kills += 1
@@ -97,7 +100,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "resumed" in proc.stderr and "frames logged after it are redone" in proc.stderr
     assert curve(run_dir) == curve(reference)
-    assert sorted((ckpts).glob("buffer-*.npz")) == [ckpts / "buffer-2400.npz"]
+    assert sorted((ckpts).glob("buffer-*.npz")) == [ckpts / f"buffer-{STEPS}.npz"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

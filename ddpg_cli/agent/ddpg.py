@@ -23,7 +23,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from ddpg_cli.agent.fused import FusedUpdate
 from ddpg_cli.agent.networks import build_networks
+
+STATS = ("critic_loss", "actor_loss", "q_mean")
+"""What `DDPG.update` returns, in this order, as one tensor."""
 
 
 def _adam(params, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
@@ -57,17 +61,32 @@ class DDPG:
             self._online_params = [*self.actor.parameters(), *self.critic.parameters()]
             self._target_params = [*self.actor_target.parameters(),
                                    *self.critic_target.parameters()]
-        self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
-        self.critic_opt = _adam(
-            self.critic.parameters(), agent_cfg.critic_lr, agent_cfg.critic_weight_decay
-        )
+        self.act_dim = act_dim
+        # agent.fused: the hand-written update (MLP networks); otherwise autograd, compiled
+        # with torch.compile on request
+        self.compiled = bool(agent_cfg.get("compile", False))
+        self.fused = (bool(agent_cfg.get("fused", True)) and net_cfg.kind == "mlp"
+                      and not self.compiled)
+        if self.fused:
+            self._fused = FusedUpdate(self)
+            self.actor_opt, self.critic_opt = self._fused.actor_opt, self._fused.critic_opt
+        else:
+            self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
+            self.critic_opt = _adam(
+                self.critic.parameters(), agent_cfg.critic_lr, agent_cfg.critic_weight_decay
+            )
+            self._stats = torch.zeros(len(STATS), device=device)
+            self._autograd = (torch.compile(self.autograd_update) if self.compiled
+                              else self.autograd_update)
 
     # ---- acting -------------------------------------------------------------------------
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """The deterministic action mu(s) in [-1, 1] (actor in eval mode, no autograd)."""
-        self.actor.eval()
         x = torch.as_tensor(obs, device=self.device).unsqueeze(0)
+        if self.fused:
+            return self._fused.act(x).squeeze(0).cpu().numpy()
+        self.actor.eval()
         action = self.actor(self._prep(x)).squeeze(0)
         self.actor.train()
         return action.cpu().numpy()
@@ -85,19 +104,34 @@ class DDPG:
         return self.actor, self.critic
 
     @torch.no_grad()
-    def bellman_target(self, reward, next_obs, terminated) -> torch.Tensor:
+    def bellman_target(self, reward, next_obs, terminated, discount=None) -> torch.Tensor:
+        """y = r + gamma^m (1 - terminated) Q'(s', mu'(s')); `discount` = gamma^m per sample
+        (n-step returns), else gamma."""
         actor_t, critic_t = self._bootstrap_nets()
         next_q = critic_t(next_obs, actor_t(next_obs))
-        return reward + self.gamma * (1.0 - terminated) * next_q
+        return reward + (self.gamma if discount is None else discount) * (1.0 - terminated) * next_q
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """One critic and one actor step on a batch; returns detached losses and mean Q."""
+    def update(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """One critic and one actor step on a batch; returns the tensor of STATS (critic
+        loss, actor loss, mean Q), valid until the next update."""
         obs = self._prep(batch["obs"])
         next_obs = self._prep(batch["next_obs"])
-        y = self.bellman_target(batch["reward"], next_obs, batch["terminated"])
+        update = self._fused if self.fused else self._autograd
+        return update(obs, batch["action"], batch["reward"], next_obs, batch["terminated"],
+                      batch.get("discount"), batch.get("weights"))
 
-        q = self.critic(obs, batch["action"])
-        critic_loss = F.mse_loss(q, y)
+    def autograd_update(self, obs, action, reward, next_obs, terminated, discount=None,
+                        weights=None) -> torch.Tensor:
+        """The plain update: autograd and torch.optim (the reference the fused one matches).
+        `weights`: importance weights of a prioritized batch, on each squared TD error."""
+        y = self.bellman_target(reward, next_obs, terminated, discount)
+
+        q = self.critic(obs, action)
+        self.td_error = (q - y).detach()
+        if weights is None:
+            critic_loss = F.mse_loss(q, y)
+        else:
+            critic_loss = (weights * (q - y) ** 2).mean()
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
@@ -111,11 +145,8 @@ class DDPG:
 
         if self.target_networks:
             self.soft_update()
-        return {
-            "critic_loss": critic_loss.detach(),
-            "actor_loss": actor_loss.detach(),
-            "q_mean": q.detach().mean(),
-        }
+        stats = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()])
+        return self._stats.copy_(stats)
 
     @torch.no_grad()
     def soft_update(self) -> None:
@@ -129,7 +160,9 @@ class DDPG:
         return mods
 
     def state_dict(self) -> dict:
-        state = {name: m.state_dict() for name, m in self.modules().items()}
+        # clones: with agent.fused the parameters are views of one flat tensor
+        state = {name: {k: v.clone() for k, v in m.state_dict().items()}
+                 for name, m in self.modules().items()}
         state["actor_opt"] = self.actor_opt.state_dict()
         state["critic_opt"] = self.critic_opt.state_dict()
         return state

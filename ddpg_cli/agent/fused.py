@@ -1,0 +1,273 @@
+"""The DDPG update for MLP networks written out by hand: the same arithmetic as autograd.
+
+On a CPU the 400x300 matmuls of an update already run near the core's peak; the rest of an
+eager autograd update is small-op and bookkeeping overhead (graph building, the optimiser's
+Python, one kernel per parameter tensor). This module computes exactly the update of
+`DDPG._autograd_update` with the same aten kernels autograd would call (addmm, mm,
+native_batch_norm and its backward, threshold/tanh backward) and no graph:
+
+- every parameter of the actor and the critic lives in one flat tensor (the modules'
+  parameters are views into it), and so do their targets: the soft update is one `lerp_`;
+- gradients are written straight into a flat gradient buffer (`out=`), and each network's
+  Adam step is one fused kernel over its slice (`torch._fused_adam_`, the kernel
+  `torch.optim.Adam(fused=True)` runs, with the same coupled L2 weight decay);
+- matmuls the update does not need are skipped: the actor step needs dQ/da, not dQ/dh, so
+  only the action columns of the critic's second layer are multiplied back.
+
+Batch norm runs in train mode in every network of the update and updates running
+statistics exactly as the modules would (the critic's twice: its own step and the actor's).
+`tests/test_agent.py` checks parameters, buffers and Adam moments against the autograd update.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+aten = torch.ops.aten
+
+
+class Layer:
+    """One step of a plan, holding its tensors (module attribute lookups are slow)."""
+
+    __slots__ = ("kind", "module", "weight", "bias", "weight_grad", "bias_grad",
+                 "running_mean", "running_var", "num_batches_tracked", "momentum", "eps",
+                 "in_features")
+
+    def __init__(self, kind: str, module: nn.Module | None = None) -> None:
+        self.kind, self.module = kind, module
+
+    def bind(self) -> Layer:
+        """(Re)read the module's tensors: after the parameters moved into a flat tensor."""
+        m = self.module
+        if m is None:
+            return self
+        self.weight, self.bias = m.weight, m.bias
+        self.weight_grad, self.bias_grad = m.weight.grad, m.bias.grad
+        if self.kind == "bn":
+            self.running_mean, self.running_var = m.running_mean, m.running_var
+            self.num_batches_tracked = m.num_batches_tracked
+            self.momentum, self.eps = m.momentum, m.eps
+        else:
+            self.in_features = m.in_features
+        return self
+
+
+def parse(seq: nn.Sequential) -> list[Layer]:
+    """A Sequential of Linear / BatchNorm1d / ReLU / Tanh as a list of Layers."""
+    plan: list[Layer] = []
+    for m in seq:
+        if isinstance(m, nn.Linear):
+            plan.append(Layer("linear", m))
+        elif isinstance(m, nn.BatchNorm1d):
+            plan.append(Layer("bn", m))
+        elif isinstance(m, nn.ReLU):
+            plan.append(Layer("relu"))
+        elif isinstance(m, nn.Tanh):
+            plan.append(Layer("tanh"))
+        else:
+            raise TypeError(f"the fused update has no rule for {type(m).__name__}")
+    return plan
+
+
+def flatten_(modules: list[nn.Module], with_grad: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """Move the parameters of `modules` into one flat tensor (and a flat gradient buffer);
+    each parameter becomes a view of its slice, so modules, state dicts and optimisers see
+    the same numbers."""
+    params = [p for m in modules for p in m.parameters()]
+    flat = torch.cat([p.detach().reshape(-1) for p in params])
+    grad = torch.zeros_like(flat) if with_grad else None
+    offset = 0
+    for p in params:
+        n = p.numel()
+        p.data = flat[offset:offset + n].view_as(p)
+        if grad is not None:
+            p.grad = grad[offset:offset + n].view_as(p)
+        offset += n
+    return flat, grad
+
+
+def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> torch.Tensor:
+    """Run `plan` in train mode (batch norm updates its running statistics); with `tape`,
+    keep what the backward pass needs."""
+    for layer in plan:
+        kind = layer.kind
+        if kind == "linear":
+            y = torch.addmm(layer.bias, x, layer.weight.t())
+        elif kind == "bn":
+            y, mean, invstd = aten.native_batch_norm(
+                x, layer.weight, layer.bias, layer.running_mean, layer.running_var, True,
+                layer.momentum, layer.eps)
+            layer.num_batches_tracked.add_(1)
+            if tape is not None:
+                tape.append((mean, invstd))
+        elif kind == "relu":
+            y = torch.relu(x)
+        else:
+            y = torch.tanh(x)
+        if tape is not None:
+            tape.append((x, y))
+        x = y
+    return x
+
+
+def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
+    """Run `plan` in eval mode (batch norm from running statistics), as module.eval() would."""
+    for layer in plan:
+        kind = layer.kind
+        if kind == "linear":
+            x = torch.addmm(layer.bias, x, layer.weight.t())
+        elif kind == "bn":
+            x = aten.native_batch_norm(x, layer.weight, layer.bias, layer.running_mean,
+                                       layer.running_var, False, 0.0, layer.eps)[0]
+        elif kind == "relu":
+            x = torch.relu_(x)
+        else:
+            x = torch.tanh_(x)
+    return x
+
+
+def backward(plan: list[Layer], tape: list, grad: torch.Tensor, input_cols: slice | None,
+             param_grads: bool = True) -> torch.Tensor | None:
+    """Back-propagate `grad` through a forward pass recorded on `tape`. With `param_grads`,
+    parameter gradients are written into the modules' `.grad` (overwritten: each parameter
+    is used once per pass); without, they are not computed. Returns the gradient of the
+    plan's input, restricted to `input_cols` of a first linear layer (None: not needed)."""
+    for i in range(len(plan) - 1, -1, -1):
+        layer = plan[i]
+        kind = layer.kind
+        x, y = tape.pop()
+        if kind == "linear":
+            if param_grads:
+                torch.mm(grad.t(), x, out=layer.weight_grad)
+                torch.sum(grad, 0, out=layer.bias_grad)
+            if i == 0:
+                return None if input_cols is None else grad.mm(layer.weight[:, input_cols])
+            grad = grad.mm(layer.weight)
+        elif kind == "bn":
+            mean, invstd = tape.pop()
+            need_input = not (i == 0 and input_cols is None)
+            gx, gw, gb = aten.native_batch_norm_backward(
+                grad, x, layer.weight, layer.running_mean, layer.running_var, mean, invstd,
+                True, layer.eps, [need_input, param_grads, param_grads])
+            if param_grads:
+                layer.weight_grad.copy_(gw)
+                layer.bias_grad.copy_(gb)
+            if i == 0:
+                return gx
+            grad = gx
+        elif kind == "relu":
+            grad = aten.threshold_backward(grad, y, 0)
+        else:
+            grad = aten.tanh_backward(grad, y)
+    return grad
+
+
+class Adam:
+    """Adam over one flat slice with the fused kernel torch.optim.Adam(fused=True) uses."""
+
+    def __init__(self, param: torch.Tensor, grad: torch.Tensor, lr: float,
+                 weight_decay: float = 0.0, betas=(0.9, 0.999), eps: float = 1e-8) -> None:
+        self.param, self.grad = param, grad
+        self.lr, self.weight_decay, self.betas, self.eps = lr, weight_decay, betas, eps
+        self.exp_avg = torch.zeros_like(param)
+        self.exp_avg_sq = torch.zeros_like(param)
+        self.step_t = torch.zeros((), dtype=torch.float32, device=param.device)
+
+    def step(self) -> None:
+        self.step_t.add_(1)
+        torch._fused_adam_(
+            [self.param], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self.step_t],
+            lr=self.lr, beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay,
+            eps=self.eps, amsgrad=False, maximize=False)
+
+    def state_dict(self) -> dict:
+        return {"step": self.step_t.clone(), "exp_avg": self.exp_avg.clone(),
+                "exp_avg_sq": self.exp_avg_sq.clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if "exp_avg" not in state:
+            raise ValueError("this checkpoint's optimiser state is torch.optim's "
+                             "(agent.fused=false); resume it with agent.fused=false")
+        self.step_t.copy_(state["step"])
+        self.exp_avg.copy_(state["exp_avg"])
+        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+
+
+class FusedUpdate:
+    """The update of DDPG with MLP networks, without autograd (see the module docstring)."""
+
+    def __init__(self, agent) -> None:
+        cfg = agent.cfg
+        self.agent = agent
+        self.gamma = float(agent.gamma)
+        self.tau = float(agent.tau)
+        actor, critic = agent.actor, agent.critic
+        self.h_dim = critic.joint_net[0].in_features - agent.act_dim
+        n_actor = sum(p.numel() for p in actor.parameters())
+        self.flat, self.grad = flatten_([actor, critic], with_grad=True)
+        self.actor_plan = [layer.bind() for layer in parse(actor.net)]
+        self.critic_state_plan = [layer.bind() for layer in parse(critic.state_net)]
+        self.critic_joint_plan = [layer.bind() for layer in parse(critic.joint_net)]
+        self.actor_opt = Adam(self.flat[:n_actor], self.grad[:n_actor], float(cfg.actor_lr))
+        self.critic_opt = Adam(self.flat[n_actor:], self.grad[n_actor:], float(cfg.critic_lr),
+                               float(cfg.critic_weight_decay))
+        if agent.target_networks:
+            self.target_flat, _ = flatten_([agent.actor_target, agent.critic_target],
+                                           with_grad=False)
+            t_actor, t_critic = agent.actor_target, agent.critic_target
+        else:
+            t_actor, t_critic = actor, critic
+        self.t_actor_plan = [layer.bind() for layer in parse(t_actor.net)]
+        self.t_critic_state_plan = [layer.bind() for layer in parse(t_critic.state_net)]
+        self.t_critic_joint_plan = [layer.bind() for layer in parse(t_critic.joint_net)]
+        self.stats = torch.zeros(3, device=agent.device)
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        """mu(s) as the actor in eval mode computes it, without autograd or module calls."""
+        with torch.no_grad():
+            return forward_eval(self.actor_plan, obs)
+
+    def _q(self, state_plan, joint_plan, obs, action, tape_state=None, tape_joint=None):
+        h = forward(state_plan, obs, tape_state)
+        return forward(joint_plan, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
+
+    def __call__(self, obs, action, reward, next_obs, terminated, discount=None,
+                 weights=None) -> torch.Tensor:
+        batch = obs.shape[0]
+        with torch.no_grad():
+            # target: y = r + gamma^m (1 - d) Q'(s', mu'(s'))  (m = 1 without n-step)
+            next_a = forward(self.t_actor_plan, next_obs)
+            next_q = self._q(self.t_critic_state_plan, self.t_critic_joint_plan, next_obs, next_a)
+            if discount is None:
+                y = torch.addcmul(reward, next_q, (1.0 - terminated), value=self.gamma)
+            else:
+                y = torch.addcmul(reward, next_q, (1.0 - terminated) * discount)
+
+            # critic: grad of mean w (q - y)^2  (w = 1 unless prioritized)
+            tape_s, tape_j = [], []
+            q = self._q(self.critic_state_plan, self.critic_joint_plan, obs, action, tape_s, tape_j)
+            diff = q - y
+            self.agent.td_error = diff
+            wdiff = diff if weights is None else diff * weights
+            torch.mean(wdiff * diff, dim=0, out=self.stats[0])
+            torch.mean(q, dim=0, out=self.stats[2])
+            g = wdiff.mul(2.0 / batch).unsqueeze(1)
+            g_h = backward(self.critic_joint_plan, tape_j, g, slice(0, self.h_dim))
+            backward(self.critic_state_plan, tape_s, g_h, None)
+            self.critic_opt.step()
+
+            # actor: grad of -mean Q(s, mu(s)) through the updated critic, actor weights only
+            tape_a, tape_j = [], []
+            a = forward(self.actor_plan, obs, tape_a)
+            q_pi = self._q(self.critic_state_plan, self.critic_joint_plan, obs, a, None, tape_j)
+            torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
+            g = torch.full((batch, 1), -1.0 / batch, device=obs.device)
+            g_a = backward(self.critic_joint_plan, tape_j, g, slice(self.h_dim, None),
+                           param_grads=False)
+            backward(self.actor_plan, tape_a, g_a, None)
+            self.actor_opt.step()
+
+            if self.agent.target_networks:
+                self.target_flat.lerp_(self.flat, self.tau)
+        return self.stats
