@@ -7,6 +7,7 @@ defaults:
   - noise: ou
   - buffer: uniform
   - variant: target_bn
+  - preset: paper
   - _self_
 
 seed: 0

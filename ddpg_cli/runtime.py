@@ -92,8 +92,12 @@ def validate_train(cfg) -> None:
     check_range("checkpoint.every", cfg.checkpoint.every, low=0, low_open=True)
     check_range("env.action_repeat", cfg.env.action_repeat, low=1)
     check_range("noise.sigma", cfg.noise.sigma, low=0)
+    check_range("buffer.n_step", cfg.buffer.n_step, low=1)
+    check_range("buffer.alpha", cfg.buffer.alpha, low=0)
+    check_range("buffer.beta0", cfg.buffer.beta0, low=0, high=1)
+    check_range("buffer.eps", cfg.buffer.eps, low=0, low_open=True)
     for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
-                                ("buffer.kind", ("uniform",)),
+                                ("buffer.kind", ("uniform", "prioritized")),
                                 ("network.kind", ("mlp", "conv")),
                                 ("env.suite", ("dm_control", "gym")),
                                 ("train.objective", ("final", "best"))):

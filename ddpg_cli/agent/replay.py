@@ -1,8 +1,16 @@
-"""A preallocated ring buffer of transitions, sampled uniformly with one index op per array."""
+"""Preallocated ring buffers of transitions, sampled uniformly or by priority.
+
+Flat float32 observations are packed with the rest of a transition into one row of one
+array, so a batch is one index op and one tensor, split into views. Pixels store each frame
+once (FrameReplayBuffer). Either storage samples uniformly or, with `buffer=prioritized`,
+proportionally to priority from a sum tree (Schaul et al. 2016); `buffer.n_step` turns
+transitions into n-step ones before they are stored.
+"""
 
 from __future__ import annotations
 
 import json
+from collections import deque
 
 import numpy as np
 import torch
@@ -10,17 +18,152 @@ import torch
 from ddpg_cli.errors import UserError
 
 
+class SumTree:
+    """Sums of non-negative priorities over `capacity` slots in a flat binary tree.
+
+    `set` and `find` are O(log n) and vectorised over a batch: one numpy op per tree level.
+    Parents are recomputed from their children (never incremented), so sums do not drift.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.depth = max(1, (capacity - 1).bit_length())
+        self.leaves = 1 << self.depth
+        self.tree = np.zeros(2 * self.leaves, dtype=np.float64)
+
+    @property
+    def total(self) -> float:
+        return float(self.tree[1])
+
+    def get(self, idx) -> np.ndarray:
+        return self.tree[np.asarray(idx) + self.leaves]
+
+    def set(self, idx, values) -> None:
+        node = np.asarray(idx, dtype=np.int64) + self.leaves
+        self.tree[node] = values
+        for _ in range(self.depth):
+            node >>= 1
+            self.tree[node] = self.tree[2 * node] + self.tree[2 * node + 1]
+
+    def find(self, prefix: np.ndarray) -> np.ndarray:
+        """The slot whose interval of the cumulative sums holds each prefix value."""
+        node = np.ones(len(prefix), dtype=np.int64)
+        value = np.asarray(prefix, dtype=np.float64).copy()
+        for _ in range(self.depth):
+            left = self.tree[2 * node]
+            right = value >= left
+            value -= left * right
+            node = 2 * node + right
+        return node - self.leaves
+
+
+class Prioritized:
+    """Proportional prioritisation: P(i) = p_i^alpha / sum p^alpha, p = |TD error| + eps.
+
+    New transitions get the largest priority seen so far; importance weights
+    w_i = (N P(i))^-beta are divided by the batch's largest (N cancels), beta annealed
+    linearly from beta0 to 1 over training.
+    """
+
+    def __init__(self, capacity: int, alpha: float, beta0: float, eps: float) -> None:
+        self.tree = SumTree(capacity)
+        self.alpha, self.beta0, self.eps = alpha, beta0, eps
+        self.max_priority = 1.0
+
+    def beta(self, progress: float) -> float:
+        return self.beta0 + (1.0 - self.beta0) * min(max(progress, 0.0), 1.0)
+
+    def added(self, slots) -> None:
+        self.tree.set(slots, self.max_priority ** self.alpha)
+
+    def removed(self, slots) -> None:
+        self.tree.set(slots, 0.0)
+
+    def sample(self, rng: np.random.Generator, batch_size: int, progress: float):
+        """Stratified: one draw from each of batch_size equal slices of the total."""
+        total = self.tree.total
+        prefix = (np.arange(batch_size) + rng.random(batch_size)) * (total / batch_size)
+        idx = self.tree.find(np.minimum(prefix, np.nextafter(total, 0)))
+        p = self.tree.get(idx)
+        while (bad := p <= 0).any():  # only on float rounding at an interval's edge
+            idx[bad] = self.tree.find(rng.random(int(bad.sum())) * total)
+            p = self.tree.get(idx)
+        weights = (p / total) ** -self.beta(progress)
+        return idx, (weights / weights.max()).astype(np.float32)
+
+    def update(self, idx: np.ndarray, td_abs: np.ndarray) -> None:
+        priority = np.abs(np.asarray(td_abs, dtype=np.float64)) + self.eps
+        self.max_priority = max(self.max_priority, float(priority.max()))
+        self.tree.set(idx, priority ** self.alpha)
+
+
+class NStep:
+    """Turns 1-step transitions into n-step ones: R = sum_k gamma^k r_{t+k} over up to n
+    steps, the observation n steps later, and that bootstrap's discount gamma^m.
+
+    At an episode end every pending start is flushed with the steps it has: a termination
+    stops the sum (no bootstrap), a truncation bootstraps from the final observation.
+    """
+
+    def __init__(self, n: int, gamma: float) -> None:
+        self.n, self.gamma = n, gamma
+        self.pending: deque = deque()  # (obs, action, reward) of the steps not yet emitted
+
+    def push(self, obs, action, reward: float, next_obs, terminated: bool, done: bool):
+        self.pending.append((obs, action, float(reward)))
+        out = []
+        if done:
+            while self.pending:
+                out.append(self._emit(next_obs, terminated))
+                self.pending.popleft()
+        elif len(self.pending) == self.n:
+            out.append(self._emit(next_obs, False))
+            self.pending.popleft()
+        return out
+
+    def _emit(self, next_obs, terminated: bool):
+        obs, action, _ = self.pending[0]
+        ret = 0.0
+        for k, (_, _, r) in enumerate(self.pending):
+            ret += self.gamma ** k * r
+        return obs, action, ret, next_obs, terminated, self.gamma ** len(self.pending)
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        if not self.pending:
+            return {"nstep_len": np.array(0)}
+        obs, action, reward = zip(*self.pending, strict=True)
+        return {"nstep_len": np.array(len(obs)), "nstep_obs": np.stack(obs),
+                "nstep_action": np.stack(action), "nstep_reward": np.array(reward)}
+
+    def load_state_arrays(self, arrays) -> None:
+        self.pending.clear()
+        for i in range(int(arrays["nstep_len"])):
+            self.pending.append((arrays["nstep_obs"][i], arrays["nstep_action"][i],
+                                 float(arrays["nstep_reward"][i])))
+
+
 class RingState:
     """Save and restore a ring buffer as plain arrays (its filled slots, position, RNG)."""
 
     ARRAYS: tuple[str, ...] = ()
     META: tuple[str, ...] = ("pos", "size")
+    prio: Prioritized | None = None
+    nstep: NStep | None = None
+
+    @property
+    def prioritized(self) -> bool:
+        return self.prio is not None
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         out = {name: getattr(self, name)[: self.size] for name in self.ARRAYS}
         out["meta"] = np.array([int(getattr(self, m)) for m in self.META], dtype=np.int64)
         out["capacity"] = np.array(self.capacity, dtype=np.int64)
         out["rng"] = np.array(json.dumps(self.rng.bit_generator.state))
+        if self.prio is not None:
+            out["priorities"] = self.prio.tree.get(np.arange(self.size))
+            out["max_priority"] = np.array(self.prio.max_priority)
+        if self.nstep is not None:
+            out |= self.nstep.state_arrays()
         return out
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
@@ -32,58 +175,115 @@ class RingState:
         for name in self.ARRAYS:
             getattr(self, name)[: self.size] = arrays[name]
         self.rng.bit_generator.state = json.loads(str(arrays["rng"]))
+        if (self.prio is not None) != ("priorities" in arrays):
+            raise UserError("the saved replay buffer and this run differ in buffer.kind")
+        if self.prio is not None:
+            self.prio.tree.set(np.arange(self.size), arrays["priorities"])
+            self.prio.max_priority = float(arrays["max_priority"])
+        if self.nstep is not None:
+            self.nstep.load_state_arrays(arrays)
+
+    def _sample_slots(self, batch_size: int, progress: float):
+        """Slots of a batch and their importance weights (None when uniform)."""
+        if self.prio is not None:
+            idx, weights = self.prio.sample(self.rng, batch_size, progress)
+            self.last_idx = idx
+            return idx, weights
+        return self.sample_indices(batch_size), None
+
+    def update_priorities(self, td_abs) -> None:
+        """Priorities of the last sampled batch from its |TD errors| (prioritized only)."""
+        if self.prio is not None:
+            td = td_abs.detach().cpu().numpy() if isinstance(td_abs, torch.Tensor) else td_abs
+            self.prio.update(self.last_idx, td)
+
+    @staticmethod
+    def _tensors(batch: dict, weights, device) -> dict[str, torch.Tensor]:
+        if weights is not None:
+            batch["weights"] = weights
+        return {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
 
 
 class ReplayBuffer(RingState):
-    ARRAYS = ("obs", "next_obs", "action", "reward", "terminated")
+    """Transitions (obs, action, reward, next_obs, terminated, discount): discount is the
+    bootstrap's gamma^m (m = the steps summed into the reward: 1 without n-step)."""
+
+    ARRAYS = ("obs", "next_obs", "action", "reward", "terminated", "discount")
 
     def __init__(
         self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
-        obs_dtype: np.dtype = np.float32,
+        obs_dtype: np.dtype = np.float32, gamma: float = 0.99, n_step: int = 1,
+        prio: Prioritized | None = None,
     ) -> None:
         if capacity < 1:
             raise ValueError("buffer.capacity must be >= 1")
         self.capacity = capacity
-        self.obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
-        self.next_obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
-        self.action = np.zeros((capacity, act_dim), dtype=np.float32)
-        self.reward = np.zeros(capacity, dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.packed = len(obs_shape) == 1 and np.dtype(obs_dtype) == np.float32
+        if self.packed:  # one row: obs | next_obs | action | reward | terminated | discount
+            d, e = int(obs_shape[0]), 2 * int(obs_shape[0]) + act_dim
+            self.columns = {"obs": slice(0, d), "next_obs": slice(d, 2 * d),
+                            "action": slice(2 * d, e), "reward": e, "terminated": e + 1,
+                            "discount": e + 2}
+            self.data = np.zeros((capacity, e + 3), dtype=np.float32)
+            for name, cols in self.columns.items():
+                setattr(self, name, self.data[:, cols])
+        else:
+            self.obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
+            self.next_obs = np.zeros((capacity, *obs_shape), dtype=obs_dtype)
+            self.action = np.zeros((capacity, act_dim), dtype=np.float32)
+            self.reward = np.zeros(capacity, dtype=np.float32)
+            self.terminated = np.zeros(capacity, dtype=np.float32)
+            self.discount = np.zeros(capacity, dtype=np.float32)
         self.pos = 0
         self.size = 0
         self.rng = np.random.default_rng(seed)
+        self.gamma = gamma
+        self.nstep = NStep(n_step, gamma) if n_step > 1 else None
+        self.prio = prio
 
     def __len__(self) -> int:
         return self.size
 
     @staticmethod
     def bytes_needed(capacity: int, obs_shape, act_dim: int, obs_dtype=np.float32) -> int:
-        per = 2 * int(np.prod(obs_shape)) * np.dtype(obs_dtype).itemsize + 4 * (act_dim + 2)
+        per = 2 * int(np.prod(obs_shape)) * np.dtype(obs_dtype).itemsize + 4 * (act_dim + 3)
         return capacity * per
 
     def add(self, obs, action, reward: float, next_obs, terminated: bool, done: bool = False) -> None:
+        if self.nstep is None:
+            self._write(obs, action, reward, next_obs, terminated, self.gamma)
+            return
+        for transition in self.nstep.push(obs, action, reward, next_obs, terminated, done):
+            self._write(*transition)
+
+    def _write(self, obs, action, reward, next_obs, terminated, discount) -> None:
         i = self.pos
         self.obs[i] = obs
         self.action[i] = action
         self.reward[i] = reward
         self.next_obs[i] = next_obs
         self.terminated[i] = terminated
+        self.discount[i] = discount
+        if self.prio is not None:
+            self.prio.added(i)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
     def sample_indices(self, batch_size: int) -> np.ndarray:
         return self.rng.integers(0, self.size, size=batch_size)
 
-    def sample(self, batch_size: int, device: torch.device) -> dict[str, torch.Tensor]:
-        idx = self.sample_indices(batch_size)
-        batch = {
-            "obs": self.obs[idx],
-            "action": self.action[idx],
-            "reward": self.reward[idx],
-            "next_obs": self.next_obs[idx],
-            "terminated": self.terminated[idx],
-        }
-        return {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
+    def sample(self, batch_size: int, device: torch.device,
+               progress: float = 0.0) -> dict[str, torch.Tensor]:
+        """A batch; prioritized adds "weights" (`progress` in [0, 1] anneals beta)."""
+        idx, weights = self._sample_slots(batch_size, progress)
+        if self.packed:
+            rows = torch.from_numpy(self.data[idx]).to(device, non_blocking=True)
+            batch = {name: rows[:, cols] for name, cols in self.columns.items()}
+            if weights is not None:
+                batch["weights"] = torch.from_numpy(weights).to(device, non_blocking=True)
+            return batch
+        return self._tensors({name: getattr(self, name)[idx] for name in self.ARRAYS},
+                             weights, device)
 
 
 class FrameReplayBuffer(RingState):
@@ -101,7 +301,7 @@ class FrameReplayBuffer(RingState):
     META = ("pos", "size", "_in_episode")
 
     def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
-                 frame_stack: int) -> None:
+                 frame_stack: int, prio: Prioritized | None = None) -> None:
         if capacity < frame_stack + 2:
             raise ValueError(f"buffer.capacity must be >= {frame_stack + 2} with pixels")
         channels, h, w = obs_shape
@@ -118,6 +318,7 @@ class FrameReplayBuffer(RingState):
         self.size = 0
         self._in_episode = False
         self.rng = np.random.default_rng(seed)
+        self.prio = prio
 
     @staticmethod
     def bytes_needed(capacity: int, obs_shape, act_dim: int, frame_stack: int) -> int:
@@ -142,8 +343,11 @@ class FrameReplayBuffer(RingState):
         self.back[j] = self.back[i] + 1
         # slot j now holds a frame, not a transition; older slots that read frame i or j
         # as part of their history are stale
-        for d in range(1, self.k + 1):
-            self.valid[(i + d) % cap] = False
+        stale = [(i + d) % cap for d in range(1, self.k + 1)]
+        self.valid[stale] = False
+        if self.prio is not None:
+            self.prio.added(i)
+            self.prio.removed(stale)
         self.pos = j
         if done:
             self.pos = (j + 1) % cap  # keep the final frame in slot j
@@ -164,8 +368,9 @@ class FrameReplayBuffer(RingState):
             bad = ~self.valid[idx]
         return idx
 
-    def sample(self, batch_size: int, device: torch.device) -> dict[str, torch.Tensor]:
-        idx = self.sample_indices(batch_size)
+    def sample(self, batch_size: int, device: torch.device,
+               progress: float = 0.0) -> dict[str, torch.Tensor]:
+        idx, weights = self._sample_slots(batch_size, progress)
         nxt = (idx + 1) % self.capacity
         batch = {
             "obs": self._stack(idx, self.back[idx]),
@@ -174,7 +379,7 @@ class FrameReplayBuffer(RingState):
             "next_obs": self._stack(nxt, self.back[nxt]),
             "terminated": self.terminated[idx],
         }
-        return {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
+        return self._tensors(batch, weights, device)
 
 
 def available_memory() -> int:
@@ -206,14 +411,24 @@ def check_fits(needed: int, capacity: int, available: int | None = None) -> None
 
 
 def make_buffer(buffer_cfg, obs_shape, act_dim: int, seed: int, obs_dtype=np.float32,
-                frame_stack: int | None = None):
-    """A uniform replay buffer; with `frame_stack` (pixels) one that stores each frame once."""
-    if buffer_cfg.kind != "uniform":
-        raise ValueError(f"unknown buffer.kind '{buffer_cfg.kind}'")
+                frame_stack: int | None = None, gamma: float = 0.99):
+    """The replay buffer of `buffer_cfg`; with `frame_stack` (pixels) one that stores each
+    frame once."""
+    kind = buffer_cfg.kind
+    if kind not in ("uniform", "prioritized"):
+        raise ValueError(f"unknown buffer.kind '{kind}'")
     capacity = int(buffer_cfg.capacity)
+    n_step = int(buffer_cfg.get("n_step", 1))
+    prio = None
+    if kind == "prioritized":
+        prio = Prioritized(capacity, float(buffer_cfg.alpha), float(buffer_cfg.beta0),
+                           float(buffer_cfg.eps))
+        check_fits(prio.tree.tree.nbytes, capacity)
     if frame_stack:
+        if n_step > 1:
+            raise UserError("buffer.n_step > 1 is not supported with pixels (variant=pixels)")
         check_fits(FrameReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, frame_stack),
                    capacity)
-        return FrameReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, frame_stack)
+        return FrameReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, frame_stack, prio)
     check_fits(ReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, obs_dtype), capacity)
-    return ReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, obs_dtype)
+    return ReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, obs_dtype, gamma, n_step, prio)
