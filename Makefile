@@ -31,5 +31,20 @@ test-fast: install
 lint: install
 	$(BIN)/ruff check .
 
+# Throughput against Stable-Baselines3: a separate environment, never the project's own deps.
+BENCH_VENV ?= bench/.venv-bench
+BENCH_STAMP := $(BENCH_VENV)/.installed
+BENCH_ARGS ?=
+
+$(BENCH_STAMP): pyproject.toml
+	test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(BENCH_VENV)/bin/python -m pip install --quiet "$(TORCH)"
+	$(BENCH_VENV)/bin/python -m pip install --quiet -e . "stable-baselines3==2.9.2" "shimmy[dm-control]==2.0.1"
+	touch $(BENCH_STAMP)
+
+bench: $(BENCH_STAMP)
+	$(BENCH_VENV)/bin/python bench/throughput.py $(BENCH_ARGS)
+
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache
