@@ -1,6 +1,6 @@
 # @package _global_
 # The sensitivity half of per_vs_uniform: uniform and prioritized replay over a grid of
-# buffer capacity x batch size x tau on InvertedPendulum-v5, 2 seeds each (32 runs).
+# buffer capacity x batch size x tau on InvertedPendulum-v5, 1 seed each (16 runs).
 # "Less sensitive" = a smaller spread of final returns across the grid.
 #   ddpg train -m +experiment=per_sensitivity hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   ddpg summarize outputs/multirun/per_sensitivity/<date>/<time> by=buffer,buffer.capacity,agent.batch_size,agent.tau
@@ -27,4 +27,4 @@ hydra:
       buffer.capacity: 5000,1000000
       agent.batch_size: 32,128
       agent.tau: 0.001,0.01
-      seed: 0,1
+      seed: 0
