@@ -101,3 +101,35 @@ def test_eval_config_composes():
     cfg = compose(["checkpoint=x.pt", "episodes=3", "video=true", "env.seed=7"], "eval")
     assert (cfg.checkpoint, cfg.episodes, cfg.video, cfg.env.seed) == ("x.pt", 3, True, 7)
     assert cfg.env.id is None
+
+
+def _flat(cfg, prefix: str = "") -> dict:
+    from omegaconf import OmegaConf
+
+    out = {}
+    for key, value in OmegaConf.to_container(cfg, resolve=True).items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict):
+            out |= _flat(OmegaConf.create(value), f"{name}.")
+        else:
+            out[name] = value
+    return out
+
+
+def test_tuned_preset_differs_from_the_paper_only_where_the_readme_says():
+    """preset=tuned changes exactly the keys of the README's tuned-preset table, to the
+    values that table gives; preset=paper changes nothing."""
+    import re
+
+    paper, tuned = _flat(compose()), _flat(compose(["preset=tuned"]))
+    assert _flat(compose(["preset=paper"])) == paper
+    changed = {k: tuned[k] for k in tuned if tuned[k] != paper[k]}
+    readme = (CONF.parent / "README.md").read_text()
+    section = readme.split("## The tuned preset", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| `([\w.]+)` \| ([^|]+) \| ([^|]+) \|", section, re.M)
+    documented = {key: value.strip() for key, _, value in rows}
+    assert set(documented) == set(changed), (sorted(documented), sorted(changed))
+    for key, value in changed.items():
+        assert documented[key] == str(value).replace("'", ""), key
+    for key, paper_value, _ in rows:
+        assert paper_value.strip() == str(paper[key]).replace("'", ""), key
