@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 ARGS   ?=
 PYTEST_ARGS ?=
 
-.PHONY: install train test test-fast lint bench clean
+.PHONY: install train test test-fast check-tuned lint bench clean
 
 install: $(STAMP)
 
@@ -27,6 +27,10 @@ test: install
 
 test-fast: install
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+# about a minute: fails if preset=tuned stops learning cartpole_swingup
+check-tuned: install
+	$(BIN)/python -m pytest -m slow -k tuned_preset $(PYTEST_ARGS)
 
 lint: install
 	$(BIN)/ruff check .

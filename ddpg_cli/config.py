@@ -60,6 +60,8 @@ class AgentConfig:
     false: the plain autograd + torch.optim update. Conv networks always use autograd."""
     compile: bool = False
     """torch.compile the autograd update (used instead of the fused one)."""
+    cudagraphs: bool = False
+    """device=cuda: capture replay sampling + the fused update as one CUDA graph."""
 
 
 @dataclass

@@ -139,6 +139,20 @@ class Trainer:
                                   frame_stack=cfg.env.frame_stack if cfg.env.pixels else None,
                                   gamma=float(cfg.agent.gamma))
         self.rng = np.random.default_rng(cfg.seed + 3)
+        # with a GPU the replay lives there too; agent.cudagraphs replays one captured graph
+        self.device_replay = (self.device.type == "cuda" and getattr(self.buffer, "packed", False)
+                              and not self.buffer.prioritized)
+        if self.device_replay:
+            self.buffer.to_device(self.device)
+        self.graphed = None
+        if cfg.agent.get("cudagraphs", False):
+            if not (self.device_replay and self.agent.fused):
+                raise UserError("agent.cudagraphs=true needs device=cuda, MLP networks with "
+                                "agent.fused=true, flat observations and buffer=uniform")
+            from ddpg_cli.agent.fused import GraphedStep
+            batch_size = int(cfg.agent.batch_size)
+            self.graphed = GraphedStep(
+                lambda: self.agent.update(self.buffer.sample_device(batch_size)))
         self.warmup_steps = int(cfg.agent.warmup_steps)  # read in the hot loop: no OmegaConf
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.frame = 0
@@ -269,6 +283,7 @@ class Trainer:
         updates_per_step, batch_size = int(cfg.agent.updates_per_step), int(cfg.agent.batch_size)
         eval_every = int(cfg.eval.every)
         prioritized = self.buffer.prioritized
+        report_compile = self.agent.compiled
         stop = StopRequest()
         try:
             with stop, progress_bar(total, cfg.logger.progress) as bar:
@@ -291,9 +306,20 @@ class Trainer:
 
                     if self.frame >= can_update_after:
                         for _ in range(updates_per_step):
-                            stats_sum += self.agent.update(
-                                self.buffer.sample(batch_size, self.device, self.frame / total)
-                            )
+                            if self.graphed is not None:
+                                stats_sum += self.graphed()
+                                n_updates += 1
+                                continue
+                            batch = (self.buffer.sample_device(batch_size) if self.device_replay
+                                     else self.buffer.sample(batch_size, self.device,
+                                                             self.frame / total))
+                            if report_compile:
+                                t_compile = time.perf_counter()
+                            stats_sum += self.agent.update(batch)
+                            if report_compile:
+                                report_compile = False
+                                console.print("agent.compile: the first update (torch.compile) "
+                                              f"took {time.perf_counter() - t_compile:.1f} s")
                             if prioritized:
                                 self.buffer.update_priorities(self.agent.td_error.abs())
                             n_updates += 1

@@ -22,3 +22,22 @@ def test_paper_preset_learns_pendulum(tmp_path):
     print("Pendulum-v1 eval curve (paper preset, seed 0):", evals)
     assert evals[0][1] < -900  # an untrained actor is bad: the check can fail
     assert max(r for _, r in evals) > -400, evals
+
+
+@pytest.mark.slow
+def test_tuned_preset_learns_cartpole_swingup(tmp_path):
+    """The regression check of preset=tuned (`make check-tuned`, about a minute): seed 0,
+    30k frames of cartpole_swingup. Measured: 122 / 148 / 191 at 10k / 20k / 30k frames,
+    against ~75 for a policy that has not learned to swing (and the paper preset, which
+    is still there at 50k)."""
+    run_dir = tmp_path / "tuned"
+    proc = run_ddpg(["train", "preset=tuned", "env=cartpole_swingup", "seed=0",
+                     "train.steps=30000", "eval.every=10000", "eval.episodes=5",
+                     "logger.progress=false", "logger.tensorboard=false",
+                     f"hydra.run.dir={run_dir}"], tmp_path, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
+    evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
+    print("cartpole_swingup eval curve (preset=tuned, seed 0):", evals)
+    assert [s for s, _ in evals] == [10000, 20000, 30000]
+    assert evals[-1][1] > 150 and evals[-1][1] > evals[0][1] + 40, evals

@@ -271,3 +271,42 @@ def test_bad_buffer_values_are_one_line_errors(tmp_path):
         proc = run_ddpg(["train", "env=pendulum", override, f"hydra.run.dir={tmp_path}/x"],
                         tmp_path)
         assert proc.returncode == 2 and key in proc.stderr, proc.stderr[-2000:]
+
+
+# ---- the device-replay path (what device=cuda and agent.cudagraphs use), run on the CPU --
+def test_device_replay_samples_the_stored_rows_uniformly():
+    """sample_device draws on the storage's device from a size tensor: rows equal the
+    numpy storage, indices stay inside the filled part as it grows and wraps, and draws
+    are uniform (chi-square, fixed seed)."""
+    from scipy.stats import chisquare
+
+    torch.manual_seed(0)
+    buf = ReplayBuffer(50, (3,), 2, seed=0)
+    buf.to_device(torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    for t in range(120):
+        buf.add(rng.random(3), rng.random(2), float(t), rng.random(3), t % 9 == 8, False)
+        batch = buf.sample_device(16)
+        # every sampled row is a stored transition (reward t identifies it)
+        stored = {float(r) for r in buf.reward[: buf.size]}
+        assert {float(r) for r in batch["reward"]} <= stored
+        assert float(buf.size_t) == buf.size
+    np.testing.assert_array_equal(buf.data_t.numpy(), buf.data)
+    counts = np.zeros(50)
+    for _ in range(400):
+        rewards = buf.sample_device(64)["reward"].numpy()
+        slots = [int(np.flatnonzero(buf.reward == r)[0]) for r in rewards]
+        np.add.at(counts, slots, 1)
+    assert chisquare(counts).pvalue > 0.01
+    # a restored buffer refreshes its device copy
+    other = ReplayBuffer(50, (3,), 2, seed=0)
+    other.to_device(torch.device("cpu"))
+    other.load_state_arrays(buf.state_arrays())
+    np.testing.assert_array_equal(other.data_t.numpy(), buf.data)
+    assert float(other.size_t) == 50
+
+
+def test_cudagraphs_without_a_gpu_is_a_one_line_error(tmp_path):
+    proc = run_ddpg(["train", "env=pendulum", "agent.cudagraphs=true", "device=cpu",
+                     f"hydra.run.dir={tmp_path}/x"], tmp_path)
+    assert proc.returncode == 2 and "agent.cudagraphs=true needs device=cuda" in proc.stderr

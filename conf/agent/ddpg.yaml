@@ -11,3 +11,4 @@ target_networks: true
 # How the update is computed, not what: the fused update (MLP) is the autograd one by hand.
 fused: true
 compile: false
+cudagraphs: false

@@ -182,6 +182,9 @@ class RingState:
             self.prio.max_priority = float(arrays["max_priority"])
         if self.nstep is not None:
             self.nstep.load_state_arrays(arrays)
+        if getattr(self, "data_t", None) is not None:
+            self.data_t.copy_(torch.from_numpy(self.data))
+            self.size_t.fill_(float(self.size))
 
     def _sample_slots(self, batch_size: int, progress: float):
         """Slots of a batch and their importance weights (None when uniform)."""
@@ -240,6 +243,23 @@ class ReplayBuffer(RingState):
         self.gamma = gamma
         self.nstep = NStep(n_step, gamma) if n_step > 1 else None
         self.prio = prio
+        self.data_t: torch.Tensor | None = None  # a copy on the training device (to_device)
+
+    def to_device(self, device: torch.device) -> None:
+        """Keep a copy of the storage on `device` and sample there (`sample_device`): with a
+        GPU a batch then never crosses the bus. Flat float observations, uniform sampling."""
+        if not self.packed or self.prio is not None:
+            raise UserError("device replay needs flat float32 observations and buffer=uniform")
+        self.data_t = torch.from_numpy(self.data).to(device, copy=True)
+        self.size_t = torch.tensor(float(self.size), device=device)
+
+    def sample_device(self, batch_size: int) -> dict[str, torch.Tensor]:
+        """A uniform batch drawn on the storage's device with torch's default generator
+        there. The bound is a tensor, not a Python int, so a captured CUDA graph of this
+        call stays correct as the buffer grows."""
+        idx = torch.rand(batch_size, device=self.data_t.device).mul_(self.size_t).long()
+        rows = self.data_t.index_select(0, idx)
+        return {name: rows[:, cols] for name, cols in self.columns.items()}
 
     def __len__(self) -> int:
         return self.size
@@ -268,6 +288,9 @@ class ReplayBuffer(RingState):
             self.prio.added(i)
         self.pos = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
+        if self.data_t is not None:
+            self.data_t[i].copy_(torch.from_numpy(self.data[i]))
+            self.size_t.fill_(float(self.size))
 
     def sample_indices(self, batch_size: int) -> np.ndarray:
         return self.rng.integers(0, self.size, size=batch_size)
