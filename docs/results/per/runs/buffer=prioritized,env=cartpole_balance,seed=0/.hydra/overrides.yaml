@@ -1,0 +1,4 @@
+- buffer=prioritized
+- env=cartpole_balance
+- seed=0
+- +experiment=per_vs_uniform

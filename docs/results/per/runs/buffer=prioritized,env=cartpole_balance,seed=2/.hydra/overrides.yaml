@@ -1,0 +1,4 @@
+- buffer=prioritized
+- env=cartpole_balance
+- seed=2
+- +experiment=per_vs_uniform

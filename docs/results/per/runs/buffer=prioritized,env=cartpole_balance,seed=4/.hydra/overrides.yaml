@@ -1,0 +1,4 @@
+- buffer=prioritized
+- env=cartpole_balance
+- seed=4
+- +experiment=per_vs_uniform

@@ -1,0 +1,4 @@
+- buffer=uniform
+- env=cartpole_balance
+- seed=3
+- +experiment=per_vs_uniform

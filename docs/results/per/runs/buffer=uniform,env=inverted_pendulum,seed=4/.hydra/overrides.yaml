@@ -1,0 +1,4 @@
+- buffer=uniform
+- env=inverted_pendulum
+- seed=4
+- +experiment=per_vs_uniform

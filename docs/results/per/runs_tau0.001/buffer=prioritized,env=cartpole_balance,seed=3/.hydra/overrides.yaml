@@ -1,0 +1,4 @@
+- buffer=prioritized
+- env=cartpole_balance
+- seed=3
+- +experiment=per_vs_uniform

@@ -1,0 +1,4 @@
+- buffer=prioritized
+- env=inverted_pendulum
+- seed=3
+- +experiment=per_vs_uniform

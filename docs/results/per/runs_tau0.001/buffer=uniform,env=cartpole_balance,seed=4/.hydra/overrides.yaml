@@ -1,0 +1,4 @@
+- buffer=uniform
+- env=cartpole_balance
+- seed=4
+- +experiment=per_vs_uniform

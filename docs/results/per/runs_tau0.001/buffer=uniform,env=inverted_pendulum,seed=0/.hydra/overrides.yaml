@@ -1,0 +1,4 @@
+- buffer=uniform
+- env=inverted_pendulum
+- seed=0
+- +experiment=per_vs_uniform

@@ -1,0 +1,4 @@
+- buffer=uniform
+- env=inverted_pendulum
+- seed=2
+- +experiment=per_vs_uniform

@@ -1,0 +1,6 @@
+- buffer=uniform
+- buffer.capacity=1000000
+- agent.batch_size=32
+- agent.tau=0.01
+- seed=0
+- +experiment=per_sensitivity
