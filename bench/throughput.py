@@ -187,16 +187,23 @@ def measure_limit(row: dict, threads: int) -> dict:
 
 
 # ---- the tables ---------------------------------------------------------------------------
+def alternate(row: dict, pairs: int, runs: dict) -> list[list[float]]:
+    """`pairs` rounds of each of `runs` (name -> callable returning SPS), A B A B ..."""
+    out: list[list[float]] = [[] for _ in runs]
+    for i in range(pairs):
+        for sps, run in zip(out, runs.values(), strict=True):
+            sps.append(run())
+        got = ", ".join(f"{name} {sps[-1]:.0f} SPS" for name, sps in zip(runs, out, strict=True))
+        print(f"  {row['env']} bn={row['bn']} batch={row['batch']} [{row['hidden']}] "
+              f"pair {i + 1}/{pairs}: {got}", flush=True)
+    return out
+
+
 def measure(rows: list[dict], pairs: int, steps: int, threads: int) -> list[dict]:
     out = []
     for row in rows:
-        ours, sb3 = [], []
-        for i in range(pairs):
-            ours.append(run_ours(row, steps, threads))
-            sb3.append(run_sb3(row, steps, threads))
-            print(f"  {row['env']} bn={row['bn']} batch={row['batch']} [{row['hidden']}] "
-                  f"pair {i + 1}/{pairs}: ours {ours[-1]:.0f} SPS, SB3 {sb3[-1]:.0f} SPS",
-                  flush=True)
+        ours, sb3 = alternate(row, pairs, {"ours": lambda r=row: run_ours(r, steps, threads),
+                                           "SB3": lambda r=row: run_sb3(r, steps, threads)})
         limit = measure_limit(row, threads)
         ours_med, sb3_med = statistics.median(ours), statistics.median(sb3)
         out.append({**row, "threads": threads, "steps": steps,
@@ -211,13 +218,10 @@ def measure_buffers(rows: list[dict], pairs: int, steps: int, threads: int) -> l
     """Ours with buffer=uniform against ours with buffer=prioritized, alternating."""
     out = []
     for row in rows:
-        uniform, prioritized = [], []
-        for i in range(pairs):
-            uniform.append(run_ours(row, steps, threads))
-            prioritized.append(run_ours({**row, "overrides": ["buffer=prioritized"]}, steps,
-                                        threads))
-            print(f"  {row['env']} bn={row['bn']} pair {i + 1}/{pairs}: uniform "
-                  f"{uniform[-1]:.0f} SPS, prioritized {prioritized[-1]:.0f} SPS", flush=True)
+        per_row = {**row, "overrides": ["buffer=prioritized"]}
+        uniform, prioritized = alternate(row, pairs, {
+            "uniform": lambda r=row: run_ours(r, steps, threads),
+            "prioritized": lambda r=per_row: run_ours(r, steps, threads)})
         u, p = statistics.median(uniform), statistics.median(prioritized)
         out.append({**row, "threads": threads, "steps": steps, "uniform_sps": uniform,
                     "prioritized_sps": prioritized, "uniform_median": u,
