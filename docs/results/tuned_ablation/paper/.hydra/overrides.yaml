@@ -1,0 +1,9 @@
+- env=cartpole_swingup
+- seed=0
+- train.steps=50000
+- eval.every=10000
+- eval.episodes=5
+- checkpoint.every=50000
+- logger.progress=false
+- logger.tensorboard=false
+- preset=paper
