@@ -23,9 +23,9 @@ from tests.conftest import DDPG, REPO, compose, run_ddpg
 SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
          "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
          "network.hidden_sizes=[64,64]"]
-# long enough that six kills land before the run ends: the fused update runs these small
-# networks at ~600 frames/s
-STEPS = 6000
+# long enough that six kills land before the run ends, even on a machine 3x faster than
+# this 2-core one (~600 frames/s with these small networks)
+STEPS = 10000
 CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
 
 
@@ -89,7 +89,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
             during_write += 1
         else:
             wait_for(lambda c=ckpts, b=before: (c / "last.pt").exists() and last_step(run_dir) > b)
-            time.sleep(rng.uniform(0.0, 0.8))
+            time.sleep(rng.uniform(0.0, 0.6))
         child.send_signal(signal.SIGKILL)
         child.communicate()
         kills += 1
