@@ -144,16 +144,16 @@ class Trainer:
                               and not self.buffer.prioritized)
         if self.device_replay:
             self.buffer.to_device(self.device)
+        # read in the hot loop: plain ints, no OmegaConf lookups
+        self.warmup_steps, self.batch_size = int(cfg.agent.warmup_steps), int(cfg.agent.batch_size)
         self.graphed = None
         if cfg.agent.get("cudagraphs", False):
             if not (self.device_replay and self.agent.fused):
                 raise UserError("agent.cudagraphs=true needs device=cuda, MLP networks with "
                                 "agent.fused=true, flat observations and buffer=uniform")
             from ddpg_cli.agent.fused import GraphedStep
-            batch_size = int(cfg.agent.batch_size)
-            self.graphed = GraphedStep(
-                lambda: self.agent.update(self.buffer.sample_device(batch_size)))
-        self.warmup_steps = int(cfg.agent.warmup_steps)  # read in the hot loop: no OmegaConf
+            self.graphed = GraphedStep(self._device_update)
+        self._compile_pending = self.agent.compiled  # the first update's time is reported
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.frame = 0
         self.episode = 0
@@ -170,6 +170,27 @@ class Trainer:
             return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         action = self.agent.act(obs) + self.noise.sample()
         return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def _device_update(self) -> torch.Tensor:
+        return self.agent.update(self.buffer.sample_device(self.batch_size))
+
+    def update(self, progress: float) -> torch.Tensor:
+        """One update on a fresh batch (the captured graph, a device-side sample or a host
+        one); returns the agent's STATS tensor. `progress` in [0, 1] anneals PER's beta."""
+        if self.graphed is not None:
+            return self.graphed()
+        if self.device_replay:
+            return self._device_update()
+        batch = self.buffer.sample(self.batch_size, self.device, progress)
+        t0 = time.perf_counter()
+        stats = self.agent.update(batch)
+        if self._compile_pending:
+            self._compile_pending = False
+            console.print("agent.compile: the first update (torch.compile) "
+                          f"took {time.perf_counter() - t0:.1f} s")
+        if self.buffer.prioritized:
+            self.buffer.update_priorities(self.agent.td_error.abs())
+        return stats
 
     def evaluate(self) -> float:
         returns = run_episodes(self.agent.act, self.eval_env, self.cfg.eval.episodes)
@@ -278,12 +299,9 @@ class Trainer:
         ep_start_time, ep_start_frame, run_start_frame = start, self.frame, self.frame
         last_ep_return = "-"
         pending_since: int | None = None  # a periodic last.pt waits for the episode's end
-        can_update_after = max(int(cfg.agent.warmup_steps), int(cfg.agent.batch_size))
+        can_update_after = max(self.warmup_steps, self.batch_size)
         # plain ints: an OmegaConf lookup per step costs as much as the env step
-        updates_per_step, batch_size = int(cfg.agent.updates_per_step), int(cfg.agent.batch_size)
-        eval_every = int(cfg.eval.every)
-        prioritized = self.buffer.prioritized
-        report_compile = self.agent.compiled
+        updates_per_step, eval_every = int(cfg.agent.updates_per_step), int(cfg.eval.every)
         stop = StopRequest()
         try:
             with stop, progress_bar(total, cfg.logger.progress) as bar:
@@ -306,22 +324,7 @@ class Trainer:
 
                     if self.frame >= can_update_after:
                         for _ in range(updates_per_step):
-                            if self.graphed is not None:
-                                stats_sum += self.graphed()
-                                n_updates += 1
-                                continue
-                            batch = (self.buffer.sample_device(batch_size) if self.device_replay
-                                     else self.buffer.sample(batch_size, self.device,
-                                                             self.frame / total))
-                            if report_compile:
-                                t_compile = time.perf_counter()
-                            stats_sum += self.agent.update(batch)
-                            if report_compile:
-                                report_compile = False
-                                console.print("agent.compile: the first update (torch.compile) "
-                                              f"took {time.perf_counter() - t_compile:.1f} s")
-                            if prioritized:
-                                self.buffer.update_priorities(self.agent.td_error.abs())
+                            stats_sum += self.update(self.frame / total)
                             n_updates += 1
 
                     if done:

@@ -28,33 +28,27 @@ aten = torch.ops.aten
 
 
 class Layer:
-    """One step of a plan, holding its tensors (module attribute lookups are slow)."""
+    """One step of a plan, holding its module's tensors (module attribute lookups are slow).
+    Built after the parameters moved into their flat tensor, so it holds the views."""
 
-    __slots__ = ("kind", "module", "weight", "bias", "weight_grad", "bias_grad",
-                 "running_mean", "running_var", "num_batches_tracked", "momentum", "eps",
-                 "in_features")
+    __slots__ = ("kind", "weight", "bias", "weight_grad", "bias_grad", "running_mean",
+                 "running_var", "num_batches_tracked", "momentum", "eps")
 
-    def __init__(self, kind: str, module: nn.Module | None = None) -> None:
-        self.kind, self.module = kind, module
-
-    def bind(self) -> Layer:
-        """(Re)read the module's tensors: after the parameters moved into a flat tensor."""
-        m = self.module
+    def __init__(self, kind: str, m: nn.Module | None = None) -> None:
+        self.kind = kind
         if m is None:
-            return self
+            return
         self.weight, self.bias = m.weight, m.bias
         self.weight_grad, self.bias_grad = m.weight.grad, m.bias.grad
-        if self.kind == "bn":
+        if kind == "bn":
             self.running_mean, self.running_var = m.running_mean, m.running_var
             self.num_batches_tracked = m.num_batches_tracked
             self.momentum, self.eps = m.momentum, m.eps
-        else:
-            self.in_features = m.in_features
-        return self
 
 
 def parse(seq: nn.Sequential) -> list[Layer]:
-    """A Sequential of Linear / BatchNorm1d / ReLU / Tanh as a list of Layers."""
+    """A Sequential of Linear / BatchNorm1d / ReLU / Tanh as a list of Layers (call it
+    after `flatten_`: the layers keep the tensors they find)."""
     plan: list[Layer] = []
     for m in seq:
         if isinstance(m, nn.Linear):
@@ -206,9 +200,9 @@ class FusedUpdate:
         self.h_dim = critic.joint_net[0].in_features - agent.act_dim
         n_actor = sum(p.numel() for p in actor.parameters())
         self.flat, self.grad = flatten_([actor, critic], with_grad=True)
-        self.actor_plan = [layer.bind() for layer in parse(actor.net)]
-        self.critic_state_plan = [layer.bind() for layer in parse(critic.state_net)]
-        self.critic_joint_plan = [layer.bind() for layer in parse(critic.joint_net)]
+        self.actor_plan = parse(actor.net)
+        self.critic_state_plan = parse(critic.state_net)
+        self.critic_joint_plan = parse(critic.joint_net)
         self.actor_opt = Adam(self.flat[:n_actor], self.grad[:n_actor], float(cfg.actor_lr))
         self.critic_opt = Adam(self.flat[n_actor:], self.grad[n_actor:], float(cfg.critic_lr),
                                float(cfg.critic_weight_decay))
@@ -218,9 +212,9 @@ class FusedUpdate:
             t_actor, t_critic = agent.actor_target, agent.critic_target
         else:
             t_actor, t_critic = actor, critic
-        self.t_actor_plan = [layer.bind() for layer in parse(t_actor.net)]
-        self.t_critic_state_plan = [layer.bind() for layer in parse(t_critic.state_net)]
-        self.t_critic_joint_plan = [layer.bind() for layer in parse(t_critic.joint_net)]
+        self.t_actor_plan = parse(t_actor.net)
+        self.t_critic_state_plan = parse(t_critic.state_net)
+        self.t_critic_joint_plan = parse(t_critic.joint_net)
         self.stats = torch.zeros(3, device=agent.device)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:

@@ -182,9 +182,6 @@ class RingState:
             self.prio.max_priority = float(arrays["max_priority"])
         if self.nstep is not None:
             self.nstep.load_state_arrays(arrays)
-        if getattr(self, "data_t", None) is not None:
-            self.data_t.copy_(torch.from_numpy(self.data))
-            self.size_t.fill_(float(self.size))
 
     def _sample_slots(self, batch_size: int, progress: float):
         """Slots of a batch and their importance weights (None when uniform)."""
@@ -252,6 +249,12 @@ class ReplayBuffer(RingState):
             raise UserError("device replay needs flat float32 observations and buffer=uniform")
         self.data_t = torch.from_numpy(self.data).to(device, copy=True)
         self.size_t = torch.tensor(float(self.size), device=device)
+
+    def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        super().load_state_arrays(arrays)
+        if self.data_t is not None:  # refresh the device copy
+            self.data_t.copy_(torch.from_numpy(self.data))
+            self.size_t.fill_(float(self.size))
 
     def sample_device(self, batch_size: int) -> dict[str, torch.Tensor]:
         """A uniform batch drawn on the storage's device with torch's default generator
