@@ -8,6 +8,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from ddpg_cli.agent.networks import DECAY_SCOPES
 from ddpg_cli.errors import UserError
 
 
@@ -85,6 +86,7 @@ def validate_train(cfg) -> None:
     check_range("agent.actor_lr", cfg.agent.actor_lr, low=0, low_open=True)
     check_range("agent.critic_lr", cfg.agent.critic_lr, low=0, low_open=True)
     check_range("agent.critic_weight_decay", cfg.agent.critic_weight_decay, low=0)
+    check_range("agent.reward_scale", cfg.agent.reward_scale, low=0, low_open=True)
     check_range("agent.warmup_steps", cfg.agent.warmup_steps, low=0)
     check_range("agent.updates_per_step", cfg.agent.updates_per_step, low=0)
     check_range("eval.every", cfg.eval.every, low=0, low_open=True)
@@ -98,6 +100,7 @@ def validate_train(cfg) -> None:
     check_range("buffer.eps", cfg.buffer.eps, low=0, low_open=True)
     for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
                                 ("buffer.kind", ("uniform", "prioritized")),
+                                ("agent.critic_weight_decay_scope", DECAY_SCOPES),
                                 ("network.kind", ("mlp", "conv")),
                                 ("env.suite", ("dm_control", "gym")),
                                 ("train.objective", ("final", "best"))):

@@ -189,6 +189,10 @@ def test_update_matches_plain_reference(fused):
 @pytest.mark.parametrize("overrides", [
     [], ["network.batch_norm=false"], ["variant=dpg"], ["variant=dpg_bn"],
     ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
+    ["agent.critic_weight_decay_scope=hidden_weights"],
+    ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
+    ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
+    ["agent.reward_scale=0.1"], ["agent.critic_weight_decay=0"],
 ])
 def test_fused_update_equals_autograd_update(overrides):
     """agent.fused=true computes what the autograd + torch.optim update computes.
@@ -196,6 +200,9 @@ def test_fused_update_equals_autograd_update(overrides):
     30 updates on random batches from the same initial networks; every parameter, batch-norm
     buffer, target and Adam moment agrees to 2e-6 absolute (float32 rounding: the fused
     update sums the critic's second layer in another order), and the returned losses too.
+    Left out: biases whose gradient is zero in exact arithmetic (a constant shift that the
+    next batch norm removes) and which no decay moves; Adam turns their rounding-level
+    gradients into steps of up to lr, different in each implementation.
     """
     fused = agent_for(*overrides, "agent.fused=true")
     plain = agent_for(*overrides, "agent.fused=false")
@@ -204,17 +211,89 @@ def test_fused_update_equals_autograd_update(overrides):
         b = random_batch(seed=i)
         b["terminated"][: 5] = 1.0
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
+    decays_all = plain.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
     for name, module in plain.modules().items():
         other = fused.modules()[name].state_dict()
+        skip = set() if name == "critic" and decays_all else _cancelled_by_batch_norm(module)
         for key, value in module.state_dict().items():
+            if key in skip:
+                continue
             torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
     for opt_name in ("actor_opt", "critic_opt"):
         state = getattr(plain, opt_name).state_dict()["state"]
         moments = getattr(fused, opt_name).state_dict()
         assert float(moments["step"]) == float(state[0]["step"]) == 30
-        for key in ("exp_avg", "exp_avg_sq"):
-            flat = torch.cat([state[i][key].reshape(-1) for i in sorted(state)])
+        opt = getattr(plain, opt_name)
+        net = plain.actor if opt_name == "actor_opt" else plain.critic
+        for key in ("exp_avg", "exp_avg_sq"):  # in parameter order, whatever the groups
+            flat = torch.cat([opt.state[p][key].reshape(-1) for p in net.parameters()])
             torch.testing.assert_close(moments[key], flat, atol=1e-7, rtol=1e-4)
+
+
+@pytest.mark.parametrize("scope, expect", [
+    ("all", lambda name: True),
+    ("weights", lambda name: name.endswith("weight") and not _is_bn(name)),
+    ("hidden_weights", lambda name: name.endswith("weight") and not _is_bn(name)
+     and not name.startswith("joint_net.2")),
+])
+def test_decay_scope_shrinks_exactly_the_chosen_parameters(scope, expect):
+    """One update whose TD error is exactly zero: the critic's loss gives no gradient, so
+    only the L2 decay moves a critic parameter, and it moves the chosen ones toward zero."""
+    agent = agent_for(f"agent.critic_weight_decay_scope={scope}", "agent.fused=false")
+    b = random_batch()
+    b["terminated"][:] = 1.0  # y = r exactly
+    with torch.no_grad():
+        b["reward"] = agent.critic(b["obs"], b["action"]).clone()  # train mode, as the update
+    before = {n: p.detach().clone() for n, p in agent.critic.named_parameters()}
+    agent.update(b)
+    assert float(agent.td_error.abs().max()) == 0.0
+    for name, p in agent.critic.named_parameters():
+        moved = p.detach() - before[name]
+        if expect(name):  # toward zero; a zero (a batch norm's initial shift) stays
+            assert (moved * before[name].sign() < 0)[before[name] != 0].all(), f"{name}"
+            assert (moved[before[name] == 0] == 0).all()
+        else:
+            assert torch.equal(p.detach(), before[name]), f"{name} changed"
+
+
+def _is_bn(name: str) -> bool:
+    # the critic with batch norm: state_net = BN(obs), Linear, BN, ReLU
+    return name.startswith(("state_net.0.", "state_net.2."))
+
+
+def test_decay_scope_is_range_checked():
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.runtime import validate_train
+
+    with pytest.raises(UserError, match="critic_weight_decay_scope"):
+        validate_train(compose(["agent.critic_weight_decay_scope=biases"]))
+    with pytest.raises(UserError, match="reward_scale"):
+        validate_train(compose(["agent.reward_scale=0"]))
+
+
+def test_reward_scale_scales_the_bellman_target():
+    b = random_batch()
+    plain, scaled = agent_for(), agent_for("agent.reward_scale=0.1")
+    y1 = plain.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    y2 = scaled.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    torch.testing.assert_close(y2 - y1, (0.1 - 1.0) * b["reward"])
+
+
+def _cancelled_by_batch_norm(module: nn.Module) -> set[str]:
+    """Biases that shift the input of a batch norm by a constant (directly, or through one
+    linear layer): the batch norm removes the shift, so their exact gradient is zero; and
+    the running mean of that batch norm, which follows the shift."""
+    names = []
+    for prefix, seq in module.named_children():
+        layers = list(seq.named_children()) if isinstance(seq, nn.Sequential) else []
+        for i, (n, m) in enumerate(layers):
+            after = [type(x) for _, x in layers[i + 1:i + 3]]
+            if not hasattr(m, "bias") or m.bias is None or not after:
+                continue
+            if after[0] is nn.BatchNorm1d or after[:2] == [nn.Linear, nn.BatchNorm1d]:
+                bn = layers[i + 1][0] if after[0] is nn.BatchNorm1d else layers[i + 2][0]
+                names += [f"{prefix}.{n}.bias", f"{prefix}.{bn}.running_mean"]
+    return set(names)
 
 
 def test_fused_act_equals_the_actor_in_eval_mode():

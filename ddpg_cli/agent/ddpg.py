@@ -3,7 +3,8 @@
 The agent knows shapes, never an env. One update, as in the paper's Algorithm 1:
 
     y      = r + gamma * (1 - terminated) * Q'(s', mu'(s'))      (bootstraps through truncation)
-    critic : minimise mean (y - Q(s, a))^2   (+ L2 weight decay on the critic)
+    critic : minimise mean (y - Q(s, a))^2   (+ L2 weight decay on the critic, on the
+             parameters agent.critic_weight_decay_scope names; r scaled by agent.reward_scale)
     actor  : maximise mean Q(s, mu(s))
     targets: theta' <- tau * theta + (1 - tau) * theta'
 
@@ -24,7 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ddpg_cli.agent.fused import FusedUpdate
-from ddpg_cli.agent.networks import build_networks
+from ddpg_cli.agent.networks import build_networks, decayed
 
 STATS = ("critic_loss", "actor_loss", "q_mean")
 """What `DDPG.update` returns, in this order, as one tensor."""
@@ -35,6 +36,19 @@ def _adam(params, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError):
         return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+
+
+def _critic_adam(critic: nn.Module, lr: float, weight_decay: float, scope: str):
+    """Adam on the critic with coupled L2 decay on the parameters `scope` names: one group
+    for `all` (as torch.optim.Adam(weight_decay=...) alone), else decayed + undecayed."""
+    if scope == "all" or weight_decay == 0:
+        return _adam(critic.parameters(), lr, weight_decay)
+    flags = decayed(critic, scope)
+    params = list(critic.parameters())
+    groups = [{"params": [p for p, f in zip(params, flags, strict=True) if f]},
+              {"params": [p for p, f in zip(params, flags, strict=True) if not f],
+               "weight_decay": 0.0}]
+    return _adam(groups, lr, weight_decay)
 
 
 def _frozen_copy(module: nn.Module) -> nn.Module:
@@ -51,6 +65,8 @@ class DDPG:
         self.device = device
         self.gamma = float(agent_cfg.gamma)
         self.tau = float(agent_cfg.tau)
+        self.reward_scale = float(agent_cfg.get("reward_scale", 1.0))
+        self.decay_scope = str(agent_cfg.get("critic_weight_decay_scope", "all"))
         actor, critic = build_networks(net_cfg, obs_shape, act_dim)
         self.actor = actor.to(device)
         self.critic = critic.to(device)
@@ -72,9 +88,8 @@ class DDPG:
             self.actor_opt, self.critic_opt = self._fused.actor_opt, self._fused.critic_opt
         else:
             self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
-            self.critic_opt = _adam(
-                self.critic.parameters(), agent_cfg.critic_lr, agent_cfg.critic_weight_decay
-            )
+            self.critic_opt = _critic_adam(self.critic, agent_cfg.critic_lr,
+                                           agent_cfg.critic_weight_decay, self.decay_scope)
             self._stats = torch.zeros(len(STATS), device=device)
             self._autograd = (torch.compile(self.autograd_update) if self.compiled
                               else self.autograd_update)
@@ -105,10 +120,12 @@ class DDPG:
 
     @torch.no_grad()
     def bellman_target(self, reward, next_obs, terminated, discount=None) -> torch.Tensor:
-        """y = r + gamma^m (1 - terminated) Q'(s', mu'(s')); `discount` = gamma^m per sample
-        (n-step returns), else gamma."""
+        """y = c r + gamma^m (1 - terminated) Q'(s', mu'(s')); `discount` = gamma^m per sample
+        (n-step returns), else gamma; c = agent.reward_scale."""
         actor_t, critic_t = self._bootstrap_nets()
         next_q = critic_t(next_obs, actor_t(next_obs))
+        if self.reward_scale != 1.0:
+            reward = reward * self.reward_scale
         return reward + (self.gamma if discount is None else discount) * (1.0 - terminated) * next_q
 
     def update(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

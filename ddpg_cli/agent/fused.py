@@ -24,6 +24,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from ddpg_cli.agent.networks import decayed
+
 aten = torch.ops.aten
 
 
@@ -161,15 +163,23 @@ class Adam:
     """Adam over one flat slice with the fused kernel torch.optim.Adam(fused=True) uses."""
 
     def __init__(self, param: torch.Tensor, grad: torch.Tensor, lr: float,
-                 weight_decay: float = 0.0, betas=(0.9, 0.999), eps: float = 1e-8) -> None:
+                 weight_decay: float | torch.Tensor = 0.0, betas=(0.9, 0.999),
+                 eps: float = 1e-8) -> None:
+        """`weight_decay`: a float for every element, or a per-element tensor (the decay of
+        each parameter, 0 where none applies) added to the gradient before the fused step,
+        which is what the kernel does with a float."""
         self.param, self.grad = param, grad
-        self.lr, self.weight_decay, self.betas, self.eps = lr, weight_decay, betas, eps
+        self.decay_vec = weight_decay if isinstance(weight_decay, torch.Tensor) else None
+        self.weight_decay = 0.0 if self.decay_vec is not None else float(weight_decay)
+        self.lr, self.betas, self.eps = lr, betas, eps
         self.exp_avg = torch.zeros_like(param)
         self.exp_avg_sq = torch.zeros_like(param)
         self.step_t = torch.zeros((), dtype=torch.float32, device=param.device)
 
     def step(self) -> None:
         self.step_t.add_(1)
+        if self.decay_vec is not None:
+            self.grad.addcmul_(self.param, self.decay_vec)
         torch._fused_adam_(
             [self.param], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self.step_t],
             lr=self.lr, beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay,
@@ -196,6 +206,7 @@ class FusedUpdate:
         self.agent = agent
         self.gamma = float(agent.gamma)
         self.tau = float(agent.tau)
+        self.reward_scale = float(agent.reward_scale)
         actor, critic = agent.actor, agent.critic
         self.h_dim = critic.joint_net[0].in_features - agent.act_dim
         n_actor = sum(p.numel() for p in actor.parameters())
@@ -205,7 +216,8 @@ class FusedUpdate:
         self.critic_joint_plan = parse(critic.joint_net)
         self.actor_opt = Adam(self.flat[:n_actor], self.grad[:n_actor], float(cfg.actor_lr))
         self.critic_opt = Adam(self.flat[n_actor:], self.grad[n_actor:], float(cfg.critic_lr),
-                               float(cfg.critic_weight_decay))
+                               self._critic_decay(critic, float(cfg.critic_weight_decay),
+                                                  agent.decay_scope))
         if agent.target_networks:
             self.target_flat, _ = flatten_([agent.actor_target, agent.critic_target],
                                            with_grad=False)
@@ -216,6 +228,16 @@ class FusedUpdate:
         self.t_critic_state_plan = parse(t_critic.state_net)
         self.t_critic_joint_plan = parse(t_critic.joint_net)
         self.stats = torch.zeros(3, device=agent.device)
+
+    @staticmethod
+    def _critic_decay(critic: nn.Module, weight_decay: float, scope: str):
+        """The critic's decay: a float over its whole slice (scope `all`), else a per-element
+        vector over the flat slice, `weight_decay` on the chosen parameters and 0 elsewhere."""
+        if scope == "all" or weight_decay == 0:
+            return weight_decay
+        parts = [torch.full((p.numel(),), weight_decay if f else 0.0, device=p.device)
+                 for p, f in zip(critic.parameters(), decayed(critic, scope), strict=True)]
+        return torch.cat(parts)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """mu(s) as the actor in eval mode computes it, without autograd or module calls."""
@@ -233,6 +255,8 @@ class FusedUpdate:
             # target: y = r + gamma^m (1 - d) Q'(s', mu'(s'))  (m = 1 without n-step)
             next_a = forward(self.t_actor_plan, next_obs)
             next_q = self._q(self.t_critic_state_plan, self.t_critic_joint_plan, next_obs, next_a)
+            if self.reward_scale != 1.0:
+                reward = reward * self.reward_scale
             if discount is None:
                 y = torch.addcmul(reward, next_q, (1.0 - terminated), value=self.gamma)
             else:

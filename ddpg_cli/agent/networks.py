@@ -151,6 +151,27 @@ class ConvCritic(nn.Module):
         return self.head(torch.cat([self.encoder(obs), action], dim=-1)).squeeze(-1)
 
 
+DECAY_SCOPES = ("all", "weights", "hidden_weights")
+"""Which critic parameters `agent.critic_weight_decay` shrinks (see `decayed`)."""
+
+
+def decayed(critic: nn.Module, scope: str) -> list[bool]:
+    """For each of `critic.parameters()` in order, whether L2 weight decay applies to it.
+
+    `all`: every parameter (biases, batch-norm scale and shift, the output layer included);
+    `weights`: the weight matrices (and kernels) of every linear and conv layer;
+    `hidden_weights`: those of the hidden layers only, not the output layer (OpenAI baselines'
+    DDPG: its critic_l2_reg covers the hidden fully connected weights, nothing else).
+    """
+    if scope not in DECAY_SCOPES:
+        raise ValueError(f"unknown weight decay scope '{scope}'")
+    weight_layers = [m for m in critic.modules() if isinstance(m, nn.Linear | nn.Conv2d)]
+    chosen = {id(m.weight) for m in weight_layers}
+    if scope == "hidden_weights":
+        chosen.discard(id(weight_layers[-1].weight))  # modules() is in order: the output is last
+    return [scope == "all" or id(p) in chosen for p in critic.parameters()]
+
+
 def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[nn.Module, nn.Module]:
     if net_cfg.kind == "conv":
         if len(obs_shape) != 3:
