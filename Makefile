@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 ARGS   ?=
 PYTEST_ARGS ?=
 
-.PHONY: install train test test-fast check-tuned lint bench clean
+.PHONY: install train test test-fast check-tuned lint bench bench-parity clean
 
 install: $(STAMP)
 
@@ -49,6 +49,10 @@ $(BENCH_STAMP): pyproject.toml
 
 bench: $(BENCH_STAMP)
 	$(BENCH_VENV)/bin/python bench/throughput.py $(BENCH_ARGS)
+
+# Learning curves against Stable-Baselines3 DDPG at its settings (about 20 minutes on 2 cores)
+bench-parity: $(BENCH_STAMP)
+	$(BENCH_VENV)/bin/python bench/parity.py $(BENCH_ARGS)
 
 clean:
 	rm -rf build dist *.egg-info .pytest_cache .ruff_cache

@@ -43,6 +43,9 @@ def resume_args(args: list[str]) -> list[str]:
         raise UserError(f"resume={run_dir} is not a run directory (no .hydra/config.yaml)")
     if not (run_dir / "checkpoints" / "last.pt").is_file():
         raise UserError(f"resume={run_dir} has no checkpoints/last.pt to continue from")
+    from ddpg_cli.runs import RunLock
+
+    RunLock(run_dir).check()  # before Hydra opens the run's log: a live run is left alone
     extra = [f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"]
     keys = {a.split("=", 1)[0] for a in args}
     return [*args, *(e for e in extra if e.split("=", 1)[0] not in keys)]

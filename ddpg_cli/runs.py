@@ -1,12 +1,14 @@
-"""Read run directories: what `ddpg plot` (and anything else that looks at results) sees.
+"""Run directories: who may write one, and what `ddpg plot` (and anything else that looks
+at results) reads from them.
 
 A run directory is any directory holding `.hydra/config.yaml`; a sweep directory holds many.
 Only files inside the run directories are read: `.hydra/` (config, overrides, group choices),
-`metrics.csv` and `status.json`.
+`metrics.csv` and `status.json`. `RunLock` keeps a run directory to one writer at a time.
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
@@ -60,6 +62,49 @@ class Run:
         if value is None:
             return self.task_overrides().get(key, "None")
         return str(value)
+
+
+class RunLock:
+    """One writer per run directory: an exclusive `flock` on DIR/.lock, held while a run
+    trains or resumes. The kernel drops the lock when its process ends, however it ends
+    (kill -9 included), so a lock left behind by a dead process is never an obstacle. The
+    file names the holder (pid and host) for the refusal a second writer gets."""
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.run_dir = Path(run_dir)
+        self.path = self.run_dir / ".lock"
+        self._fd: int | None = None
+
+    def acquire(self) -> RunLock:
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 256).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise UserError(f"{self.run_dir} is being written by {holder}: one writer at a "
+                            "time (let that run finish, or stop it, then resume)") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()} on host {socket.gethostname()}\n".encode())
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    def check(self) -> None:
+        """Refuse now (one line) if another process holds the lock; hold nothing after."""
+        self.acquire().release()
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
 
 def _alive(pid: int) -> bool:

@@ -33,6 +33,7 @@ from ddpg_cli.config import to_dict
 from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
 from ddpg_cli.metrics import CSV_COLUMNS, Metrics, console, progress_bar, summary_table
+from ddpg_cli.runs import RunLock
 from ddpg_cli.runtime import (
     global_rng_state,
     resolve_device,
@@ -422,7 +423,13 @@ def write_status(run_dir: Path, status: str, **fields) -> None:
 
 def train(cfg, run_dir: Path, resume: bool = False) -> float:
     """Train as `cfg` says inside `run_dir` (continuing it with `resume`); returns the final
-    (or best: train.objective) eval return."""
+    (or best: train.objective) eval return. A run directory another process is writing is
+    refused before anything in it is touched."""
+    with RunLock(run_dir):
+        return _train_locked(cfg, run_dir, resume)
+
+
+def _train_locked(cfg, run_dir: Path, resume: bool) -> float:
     write_status(run_dir, "running", pid=os.getpid(), host=socket.gethostname())
     try:
         trainer = Trainer(cfg, run_dir)

@@ -205,3 +205,22 @@ def test_resume_dir_must_be_a_run_dir(tmp_path):
     assert proc.returncode == 2
     assert f"resume={tmp_path} is not a run directory" in proc.stderr
     assert not (tmp_path / "outputs").exists()  # nothing half-written
+
+
+def test_a_second_writer_is_refused_while_the_run_trains(tmp_path):
+    """`ddpg train resume=DIR` while DIR is still training: refused in one line naming the
+    live pid and host; the live run's files are left alone and it finishes normally."""
+    run_dir = tmp_path / "live"
+    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path)
+    try:
+        assert wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists(), every=0.01)
+        proc = run_ddpg(["train", f"resume={run_dir}"], tmp_path)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        line = [ln for ln in proc.stderr.splitlines() if ln.startswith("ddpg: error:")]
+        assert len(line) == 1 and f"pid {child.pid} on host {os.uname().nodename}" in line[0]
+        assert json.loads((run_dir / "status.json").read_text())["status"] == "running"
+    finally:
+        child.send_signal(signal.SIGTERM)
+        child.communicate(timeout=60)
+    assert child.returncode == 0
+    assert json.loads((run_dir / "status.json").read_text())["status"] == "interrupted"
