@@ -245,6 +245,27 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("ddpg_job_dir", job_dir)
 
 
+def unknown_keys(cfg: Any, prefix: str = "") -> list[tuple[str, list[str]]]:
+    """Keys of a composed config that its schema does not have (a `+key=value` override
+    adds them past Hydra's own check), each with the schema's keys at that level."""
+    import dataclasses
+
+    from omegaconf import DictConfig, OmegaConf
+
+    schema = OmegaConf.get_type(cfg)
+    if not dataclasses.is_dataclass(schema):
+        return []
+    fields = [f.name for f in dataclasses.fields(schema)]
+    found = []
+    for key in cfg.keys():
+        name = f"{prefix}{key}"
+        if key not in fields:
+            found.append((name, fields))
+        elif isinstance(cfg._get_node(key), DictConfig):
+            found += unknown_keys(cfg[key], f"{name}.")
+    return found
+
+
 def to_dict(cfg: Any) -> dict:
     """A plain, resolved dict of a config (what checkpoints store)."""
     from omegaconf import OmegaConf

@@ -77,7 +77,23 @@ def check_choice(key: str, value, allowed: tuple[str, ...]) -> None:
         raise UserError(f"{key}='{value}' is not allowed; choose one of: {', '.join(allowed)}")
 
 
+def check_known_keys(cfg) -> None:
+    """Refuse, in one line, a key the schema does not have (e.g. `+agent.no_such_key=3`)."""
+    import difflib
+
+    from ddpg_cli.config import unknown_keys
+
+    found = unknown_keys(cfg)
+    if found:
+        name, fields = found[0]
+        close = difflib.get_close_matches(name.rsplit(".", 1)[-1], fields, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UserError(f"unknown config key '{name}' (a '+' override added it; the schema "
+                        f"has no such key){hint}")
+
+
 def validate_train(cfg) -> None:
+    check_known_keys(cfg)
     check_range("train.steps", cfg.train.steps, low=0, low_open=True)
     check_range("agent.batch_size", cfg.agent.batch_size, low=0, low_open=True)
     check_range("buffer.capacity", cfg.buffer.capacity, low=0, low_open=True)

@@ -115,6 +115,25 @@ def test_multirun_sweeps(tmp_path):
         assert (job / "checkpoints" / "last.pt").is_file()
 
 
+def test_a_sweep_whose_jobs_fail_runs_every_job_then_exits_1(tmp_path):
+    sweep = tmp_path / "sweep"
+    proc = run_ddpg(["train", "-m", "env=pendulum", *TINY, "logger.tensorboard=false",
+                     "seed=0,1,2", "agent.tau=0.01,2", f"hydra.sweep.dir={sweep}"], tmp_path)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
+    statuses = {p.name: json.loads((p / "status.json").read_text())["status"]
+                for p in sweep.iterdir() if (p / "status.json").is_file()}
+    assert len(statuses) == 6  # every job ran
+    assert sorted(statuses.values()) == ["done"] * 3 + ["failed"] * 3
+    summary = proc.stderr.strip().splitlines()[-1]
+    assert summary.startswith("ddpg: error: 3 of 6 sweep jobs failed")
+    assert all(("agent.tau=2" in name) == (name in summary) for name in statuses)
+
+
+def test_hydra_flag_errors_are_one_line(tmp_path):
+    line = one_error_line(run_ddpg(["train", "-m", "seed=0,1", "--cfg", "job"], tmp_path))
+    assert "Only one of --run, --multirun, --cfg" in line
+
+
 def test_shell_completion(tmp_path):
     proc = run_ddpg(["-sc", "install=bash"], tmp_path)
     assert proc.returncode == 0 and "complete" in proc.stdout and "ddpg" in proc.stdout

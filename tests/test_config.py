@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -85,6 +86,21 @@ def test_noise_presets():
 def test_unknown_key_fails_at_compose():
     with pytest.raises(ConfigCompositionException):
         compose(["agent.taux=0.1"])
+
+
+@pytest.mark.parametrize("override, message", [
+    ("+agent.no_such_key=3", "unknown config key 'agent.no_such_key'"),
+    ("+agent.critic_lr2=3", "did you mean critic_lr?"),
+    ("+no_such_group_key=1", "unknown config key 'no_such_group_key'"),
+])
+def test_a_key_added_with_plus_that_the_schema_lacks_is_refused(override, message):
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.runtime import validate_train
+
+    cfg = compose(["env=pendulum", override])  # Hydra lets a '+' key through ...
+    with pytest.raises(UserError, match=re.escape(message)):
+        validate_train(cfg)  # ... the run refuses it before anything is built
+    validate_train(compose(["env=pendulum", "+experiment=paper_variants_small"]))
 
 
 def test_wrong_type_fails_at_compose():
