@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
+import torch
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -57,3 +60,62 @@ def tiny_run(tmp_path):
         return run_dir
 
     return make
+
+
+# ---- resumable runs (test_resume, test_replay) --------------------------------------------
+SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
+         "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
+         "network.hidden_sizes=[64,64]"]
+# long enough that six kills land before the run ends, even on a machine 3x faster than
+# this 2-core one (~600 frames/s with these small networks)
+STEPS = 10000
+CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
+
+
+def curve(run_dir: Path) -> list[tuple]:
+    """metrics.csv without the wall-clock columns."""
+    rows = csv.DictReader((run_dir / "metrics.csv").open())
+    return [tuple(r[c] for c in CURVE) for r in rows]
+
+
+def start(args: list[str], cwd: Path, env: dict | None = None) -> subprocess.Popen:
+    full = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **(env or {})}
+    return subprocess.Popen([*DDPG, *args], cwd=cwd, env=full, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def wait_for(pred, timeout: float = 120, every: float = 0.002) -> bool:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if pred():
+            return True
+        time.sleep(every)
+    return False
+
+
+def last_step(run_dir: Path) -> int:
+    return int(torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["step"])
+
+
+# ---- agents on random batches (test_agent, test_replay) -----------------------------------
+OBS, ACT = 5, 2
+
+
+def agent_for(*overrides: str):
+    """The agent `ddpg train OVERRIDES` would build, for OBS-dim states and ACT-dim actions."""
+    from ddpg_cli.agent.ddpg import DDPG
+
+    cfg = compose(list(overrides))
+    torch.manual_seed(0)
+    return DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu"))
+
+
+def random_batch(n: int = 64, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "obs": torch.randn(n, OBS, generator=g),
+        "action": torch.rand(n, ACT, generator=g) * 2 - 1,
+        "reward": torch.randn(n, generator=g),
+        "next_obs": torch.randn(n, OBS, generator=g),
+        "terminated": (torch.rand(n, generator=g) < 0.3).float(),
+    }

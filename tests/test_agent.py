@@ -9,30 +9,11 @@ import pytest
 import torch
 from torch import nn
 
-from ddpg_cli.agent.ddpg import DDPG, STATS
+from ddpg_cli.agent.ddpg import STATS
 from ddpg_cli.agent.networks import build_networks
 from ddpg_cli.agent.noise import GaussianNoise, OUNoise, make_noise
 from ddpg_cli.agent.replay import ReplayBuffer
-from tests.conftest import compose
-
-OBS, ACT = 5, 2
-
-
-def agent_for(*overrides: str) -> DDPG:
-    cfg = compose(list(overrides))
-    torch.manual_seed(0)
-    return DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu"))
-
-
-def random_batch(n: int = 64, seed: int = 0) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    return {
-        "obs": torch.randn(n, OBS, generator=g),
-        "action": torch.rand(n, ACT, generator=g) * 2 - 1,
-        "reward": torch.randn(n, generator=g),
-        "next_obs": torch.randn(n, OBS, generator=g),
-        "terminated": (torch.rand(n, generator=g) < 0.3).float(),
-    }
+from tests.conftest import ACT, OBS, agent_for, compose, random_batch
 
 
 # ---- noise ------------------------------------------------------------------------------
@@ -320,11 +301,24 @@ def test_no_target_networks_bootstraps_from_online_nets():
     agent.update(b)  # runs without any soft update
 
 
-def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss():
-    agent = agent_for()
-    agent.update(random_batch())
-    # critic grads are those of its own loss (kept from its step), never the actor's
-    assert all(p.requires_grad for p in agent.critic.parameters())
+@pytest.mark.parametrize("fused", ["false", "true"])
+def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(fused):
+    """After an update the critic's gradients are exactly those of its own loss (at the
+    parameters before its step): the actor's loss, computed through the critic, added none."""
+    import copy
+
+    agent = agent_for(f"agent.fused={fused}")
+    ref = copy.deepcopy(agent.critic)
+    ref_actor_t, ref_critic_t = copy.deepcopy(agent.actor_target), copy.deepcopy(agent.critic_target)
+    b = random_batch()
+    agent.update(b)
+    with torch.no_grad():
+        y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref_critic_t(
+            b["next_obs"], ref_actor_t(b["next_obs"]))
+    loss = ((ref(b["obs"], b["action"]) - y) ** 2).mean()
+    grads = torch.autograd.grad(loss, list(ref.parameters()))
+    for (name, p), g in zip(agent.critic.named_parameters(), grads, strict=True):
+        torch.testing.assert_close(p.grad, g, atol=1e-6, rtol=1e-4, msg=name)
 
 
 @pytest.mark.parametrize(

@@ -10,8 +10,7 @@ import torch
 
 from ddpg_cli.agent.replay import NStep, Prioritized, ReplayBuffer, SumTree, make_buffer
 from ddpg_cli.envs import make_env
-from tests.conftest import compose, run_ddpg
-from tests.test_resume import SMALL, STEPS, curve, start, wait_for
+from tests.conftest import SMALL, STEPS, compose, curve, run_ddpg, start, wait_for
 
 
 # ---- the sum tree -----------------------------------------------------------------------
@@ -148,7 +147,7 @@ def test_n_step_returns_over_a_real_episode(ending):
 
 
 def test_n_step_target_uses_gamma_to_the_n():
-    from tests.test_agent import agent_for, random_batch
+    from tests.conftest import agent_for, random_batch
 
     agent = agent_for("agent.fused=false")
     b = random_batch()
@@ -167,7 +166,7 @@ def test_n_step_of_one_is_the_one_step_transition():
 
 # ---- the agent with weights and discounts -----------------------------------------------
 def test_fused_update_with_weights_and_discounts_equals_autograd():
-    from tests.test_agent import agent_for, random_batch
+    from tests.conftest import agent_for, random_batch
 
     fused = agent_for("agent.fused=true")
     plain = agent_for("agent.fused=false")
@@ -184,7 +183,7 @@ def test_fused_update_with_weights_and_discounts_equals_autograd():
 
 
 def test_weighted_critic_loss_by_hand():
-    from tests.test_agent import agent_for, random_batch
+    from tests.conftest import agent_for, random_batch
 
     agent = agent_for("agent.fused=true")
     ref = agent_for("agent.fused=false")

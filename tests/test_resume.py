@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import random
@@ -18,40 +17,18 @@ import torch
 from ddpg_cli import checkpoint
 from ddpg_cli.errors import Diverged
 from ddpg_cli.train import Trainer
-from tests.conftest import DDPG, REPO, compose, run_ddpg
-
-SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
-         "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
-         "network.hidden_sizes=[64,64]"]
-# long enough that six kills land before the run ends, even on a machine 3x faster than
-# this 2-core one (~600 frames/s with these small networks)
-STEPS = 10000
-CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
-
-
-def curve(run_dir: Path) -> list[tuple]:
-    """metrics.csv without the wall-clock columns."""
-    rows = csv.DictReader((run_dir / "metrics.csv").open())
-    return [tuple(r[c] for c in CURVE) for r in rows]
-
-
-def start(args: list[str], cwd: Path, env: dict | None = None) -> subprocess.Popen:
-    full = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.Popen([*DDPG, *args], cwd=cwd, env=full, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-
-
-def wait_for(pred, timeout: float = 120, every: float = 0.002) -> bool:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if pred():
-            return True
-        time.sleep(every)
-    return False
-
-
-def last_step(run_dir: Path) -> int:
-    return int(torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["step"])
+from tests.conftest import (
+    DDPG,
+    REPO,
+    SMALL,
+    STEPS,
+    compose,
+    curve,
+    last_step,
+    run_ddpg,
+    start,
+    wait_for,
+)
 
 
 @pytest.fixture(scope="module")
