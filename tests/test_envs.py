@@ -28,7 +28,7 @@ def test_dm_control_adapter_observations_and_actions():
 
 
 def test_dm_control_time_limit_is_truncation_not_termination():
-    env = make_env(env_cfg("env=cartpole_balance"), run_seed=0)
+    env = make_env(env_cfg("env=cartpole_balance", "env.action_repeat=1"), run_seed=0)
     env.reset()
     flags = [env.step(np.zeros(1))[2:4] for _ in range(1000)]
     assert all(f == (False, False) for f in flags[:-1])

@@ -1,3 +1,6 @@
 # dm_control hopper-stand, state observations, 1000-frame episodes
 suite: dm_control
 id: hopper-stand
+# the paper repeats each action 3 frames from pixels and is silent on low-dim: 3 here too
+# (README, "Readings of what the paper leaves open")
+action_repeat: 3

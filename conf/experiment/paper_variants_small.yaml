@@ -1,17 +1,10 @@
 # @package _global_
-# A reduced paper_variants that finishes on a 2-core CPU in well under an hour with joblib:
-# the four paper variants x 2 tasks x 3 seeds, 20k frames each (the paper's settings otherwise).
-#   ddpg train -m +experiment=paper_variants_small hydra/launcher=joblib
-#   ddpg plot outputs/multirun/paper_variants_small/<date>/<time>
-train:
-  steps: 20000
-agent:
-  warmup_steps: 1000
-eval:
-  every: 5000
-  episodes: 3
-checkpoint:
-  every: 20000
+# The paper's Fig. 2 on a 2-core CPU: the four low-dim variants x 2 tasks x 3 seeds, each task
+# at a budget where the paper preset learns it (figure_task/: cartpole_balance 300k frames,
+# Pendulum-v1 30k). About 70 minutes with joblib on 2 cores; the pixel variant is its own
+# sweep (+experiment=paper_variants_small_pixels, about 25 minutes).
+#   ddpg train -m +experiment=paper_variants_small hydra/launcher=joblib hydra.launcher.n_jobs=2
+#   ddpg plot outputs/multirun/paper_variants_small/<date>
 logger:
   progress: false
   tensorboard: false
@@ -21,6 +14,6 @@ hydra:
     dir: outputs/multirun/paper_variants_small/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweeper:
     params:
-      variant: dpg_bn,target,target_bn,pixels
-      env: cartpole_balance,cartpole_swingup
+      +figure_task: cartpole_balance,pendulum
+      variant: dpg,dpg_bn,target,target_bn
       seed: 0,1,2
