@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -29,6 +30,7 @@ from concurrent.futures import ThreadPoolExecutor
 from datetime import date
 from pathlib import Path
 
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen: no display here
 ROOT = Path(__file__).resolve().parent.parent
 TASKS = {  # task -> (our env group, SB3 / gymnasium id, frames)
     "cartpole_balance": ("cartpole_balance", "dm_control/cartpole-balance-v0", 50_000),
