@@ -6,6 +6,7 @@ defaults:
   - _self_
 
 group_by: variant
+compare: null
 band: std
 out: null
 random_episodes: 10

@@ -94,7 +94,7 @@ def with_sweeper_defaults(args: list[str]) -> list[str]:
 
 
 # Keys that take a comma-separated list (Hydra would read `a,b` as a sweep): quoted for it.
-LIST_KEYS = {"plot": ("group_by",), "summarize": ("by",)}
+LIST_KEYS = {"plot": ("group_by", "compare"), "summarize": ("by",)}
 
 
 def quote_lists(command: str, args: list[str]) -> list[str]:

@@ -212,6 +212,9 @@ class PlotCommandConfig:
     """Where plot.png, scores.md and scores.csv go; null means DIR itself."""
     random_episodes: int = 10
     """Episodes of the uniform random policy that defines score 0 (cached in OUT)."""
+    compare: str | None = None
+    """Pairs `A:B,C:D` of groups for the probability of improvement P(A > B) in stats.md;
+    null: the paper's pairs among the groups present (target_bn:dpg_bn, target:dpg, ...)."""
 
 
 @dataclass

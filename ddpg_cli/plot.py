@@ -35,6 +35,17 @@ PAPER_COLOURS = {
 }
 PAPER_ORDER = ["dpg", "dpg_bn", "target", "target_bn", "pixels"]
 DMC_MAX_RETURN = 1000.0
+# gymnasium tasks whose best possible return is known (Pendulum-v1: every reward is <= 0)
+GYM_MAX_RETURN = {"Pendulum-v1": 0.0}
+# the paper's claims as P(A > B) of final scores, where both groups are present
+PAPER_PAIRS = [("target_bn", "dpg_bn"), ("target", "dpg"), ("target_bn", "target"),
+               ("dpg_bn", "dpg")]
+
+
+def max_return(env) -> float:
+    if env.suite == "dm_control":
+        return DMC_MAX_RETURN
+    return GYM_MAX_RETURN.get(str(env.id), math.nan)
 
 
 def group_key(run: Run, keys: list[str]) -> str:
@@ -143,7 +154,7 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
             finals = [r.final_eval for r in runs if r.final_eval is not None]
             env = runs[0].config.env
             rand = randoms[task + f":{env.action_repeat}"]
-            r_max = DMC_MAX_RETURN if env.suite == "dm_control" else math.nan
+            r_max = max_return(env)
 
             def norm(x, rand=rand, r_max=r_max):
                 return (x - rand) / (r_max - rand)
@@ -189,8 +200,93 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
         )
     lines.append("")
     lines.append("Normalised: (R - R_random) / (R_max - R_random), R = final eval return, "
-                 "R_max = 1000 (dm_control); R_random from uniform random actions.")
+                 "R_max = 1000 (dm_control), 0 (Pendulum-v1); R_random from uniform random "
+                 "actions.")
     (out_dir / "scores.md").write_text("\n".join(lines) + "\n")
+
+
+def _normalised_finals(runs: list[Run], rand: float) -> list[float]:
+    r_max = max_return(runs[0].config.env)
+    return [(r.final_eval - rand) / (r_max - rand) for r in runs
+            if r.final_eval is not None and math.isfinite(r_max)]
+
+
+def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str]],
+                    reps: int = 2000) -> dict[str, list[dict]]:
+    """IQM with stratified-bootstrap 95% intervals: of the final return per task and
+    group, of the normalised final score per group across its tasks, and P(A > B) of
+    normalised final scores for each pair of groups."""
+    from ddpg_cli import stats
+
+    per_task, norm = [], defaultdict(dict)
+    for task in sorted(table):
+        for group in _order(list(table[task])):
+            runs = table[task][group]
+            finals = [r.final_eval for r in runs if r.final_eval is not None]
+            point, low, high = stats.bootstrap_ci(stats.iqm, stats.as_matrix([finals]), reps=reps)
+            per_task.append({"task": task, "group": group, "runs": len(finals), "iqm": point,
+                             "low": low, "high": high})
+            env = runs[0].config.env
+            scores = _normalised_finals(runs, randoms[task + f":{env.action_repeat}"])
+            if scores:
+                norm[group][task] = scores
+    overall = []
+    for group in _order(list(norm)):
+        tasks = sorted(norm[group])
+        point, low, high = stats.bootstrap_ci(
+            stats.iqm, stats.as_matrix([norm[group][t] for t in tasks]), reps=reps)
+        overall.append({"group": group, "tasks": ", ".join(tasks), "iqm": point, "low": low,
+                        "high": high})
+    improvement = []
+    for a, b in pairs:
+        common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
+        if not common:
+            continue
+        x = stats.as_matrix([norm[a][t] for t in common])
+        y = stats.as_matrix([norm[b][t] for t in common])
+        point, low, high = stats.bootstrap_ci(stats.probability_of_improvement, x, y, reps=reps)
+        improvement.append({"a": a, "b": b, "tasks": ", ".join(common), "p": point, "low": low,
+                            "high": high})
+    return {"per_task": per_task, "overall": overall, "improvement": improvement}
+
+
+def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
+    lines = ["# Aggregate statistics (final evaluations; 95% stratified bootstrap intervals, "
+             "2000 resamples)", "",
+             "## IQM of the normalised final score, across each group's tasks", "",
+             "| group | tasks | IQM | 95% CI |", "|---|---|---|---|"]
+    lines += [f"| {r['group']} | {r['tasks']} | {_f(r['iqm'])} | [{_f(r['low'])}, "
+              f"{_f(r['high'])}] |" for r in result["overall"]]
+    lines += ["", "## IQM of the final return, per task", "",
+              "| task | group | runs | IQM | 95% CI |", "|---|---|---|---|---|"]
+    lines += [f"| {r['task']} | {r['group']} | {r['runs']} | {_f(r['iqm'], 1)} | "
+              f"[{_f(r['low'], 1)}, {_f(r['high'], 1)}] |" for r in result["per_task"]]
+    if result["improvement"]:
+        lines += ["", "## Probability of improvement: P(a run of A ends above a run of B), "
+                  "averaged over the tasks both have", "",
+                  "| A | B | tasks | P(A > B) | 95% CI |", "|---|---|---|---|---|"]
+        lines += [f"| {r['a']} | {r['b']} | {r['tasks']} | {_f(r['p'], 2)} | "
+                  f"[{_f(r['low'], 2)}, {_f(r['high'], 2)}] |" for r in result["improvement"]]
+    lines += ["", "IQM: mean of the middle 50% of the scores. Normalised score: "
+              "(R - R_random) / (R_max - R_random), as in scores.md."]
+    (out_dir / "stats.md").write_text("\n".join(lines) + "\n")
+    (out_dir / "stats.json").write_text(json.dumps(result, indent=1) + "\n")
+
+
+def parse_pairs(text: str | None, groups: set[str]) -> list[tuple[str, str]]:
+    """`A:B,C:D` -> [(A, B), (C, D)]; None: the paper's pairs among `groups`."""
+    from ddpg_cli.errors import UserError
+
+    if not text:
+        return [(a, b) for a, b in PAPER_PAIRS if a in groups and b in groups]
+    pairs = []
+    for item in str(text).split(","):
+        a, sep, b = item.strip().partition(":")
+        if not sep or a not in groups or b not in groups:
+            raise UserError(f"compare: '{item.strip()}' is not A:B of two groups; groups here: "
+                            f"{', '.join(sorted(groups))}")
+        pairs.append((a, b))
+    return pairs
 
 
 def print_scores(rows: list[dict]) -> None:
@@ -220,5 +316,8 @@ def plot(cfg) -> float:
     rows = score_rows(table, randoms)
     write_scores(rows, out_dir)
     print_scores(rows)
-    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}")
+    groups = {g for task in table.values() for g in task}
+    write_statistics(statistics_rows(table, randoms, parse_pairs(cfg.compare, groups)), out_dir)
+    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}, "
+                  f"{out_dir / 'stats.md'}")
     return float(len(runs))

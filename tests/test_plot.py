@@ -80,6 +80,18 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     assert rows["target"]["done"] == "2"
     md = (sweep / "scores.md").read_text()
     assert "| cartpole-balance | target | 1 crashed, 2 done |" in md
+    from ddpg_cli import stats
+
+    result = json.loads((sweep / "stats.json").read_text())
+    for group, extra in (("target_bn", []), ("target", ["crashed"])):
+        dirs = [p for p in sorted(sweep.iterdir()) if f"variant={group}" in p.name.split(",")]
+        finals = [final_evals(d) for d in dirs + [sweep / e for e in extra]]
+        row, = [r for r in result["per_task"] if r["group"] == group]
+        assert row["iqm"] == pytest.approx(stats.iqm(np.array([finals]).T))
+        assert row["low"] <= row["iqm"] <= row["high"]
+    pair, = result["improvement"]  # the paper's pair present here: target_bn against target
+    assert (pair["a"], pair["b"]) == ("target_bn", "target") and 0 <= pair["p"] <= 1
+    assert "## Probability of improvement" in (sweep / "stats.md").read_text()
     # a second plot reuses the cached random returns
     mtime = (sweep / "random_returns.json").stat().st_mtime
     assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"],
