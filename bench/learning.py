@@ -23,6 +23,8 @@ import time
 from datetime import date
 from pathlib import Path
 
+from ddpg_cli.runs import export_runs
+
 ROOT = Path(__file__).resolve().parent.parent
 # state SAC at 100k environment steps (CURL, Laskin et al. 2020, Table 1)
 REFERENCE = {"cartpole_swingup": 835, "reacher_easy": 746, "cheetah_run": 616,
@@ -110,13 +112,7 @@ def main() -> None:
         "date": date.today().isoformat(), "versions": versions(), "rows": rows}, indent=2) + "\n")
     runs = args.out / "runs"
     shutil.rmtree(runs, ignore_errors=True)
-    for job in sorted(p for p in sweep.iterdir() if (p / "metrics.csv").exists()):
-        (runs / job.name / ".hydra").mkdir(parents=True)
-        for name in ("metrics.csv", "status.json"):
-            if (job / name).exists():
-                shutil.copy2(job / name, runs / job.name / name)
-        for name in ("config.yaml", "overrides.yaml"):
-            shutil.copy2(job / ".hydra" / name, runs / job.name / ".hydra" / name)
+    export_runs(sorted(p for p in sweep.iterdir() if (p / "metrics.csv").exists()), runs)
     print(f"wall time {wall:.0f} s; wrote {args.out}")
 
 

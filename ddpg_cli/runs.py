@@ -165,6 +165,30 @@ def read_run(path: Path) -> Run:
                frames, wall)
 
 
+RESULT_FILES = ("metrics.csv", "status.json", ".hydra/config.yaml", ".hydra/overrides.yaml",
+                ".hydra/hydra.yaml")
+"""What a committed result keeps of a run directory (never checkpoints or replay buffers)."""
+
+
+def export_runs(run_dirs: list[Path], dest: Path) -> list[Path]:
+    """Copy each run's RESULT_FILES into dest/<run dir name>/ (a name seen twice is an
+    error); returns the new directories. `ddpg plot dest` then reads them as it read the
+    originals."""
+    import shutil
+
+    out = []
+    for run_dir in run_dirs:
+        target = Path(dest) / Path(run_dir).name
+        if target in out:
+            raise UserError(f"two runs named {target.name}: export them to different places")
+        for name in RESULT_FILES:
+            if (Path(run_dir) / name).is_file():
+                (target / name).parent.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(Path(run_dir) / name, target / name)
+        out.append(target)
+    return out
+
+
 def find_runs(root: str | Path) -> list[Run]:
     """Every training run under `root` (or `root` itself), in path order."""
     root = Path(root)
