@@ -26,6 +26,18 @@ def varying_keys(runs: list[Run]) -> list[str]:
     return sorted(k for k in keys if len({run.value(k) for run in runs}) > 1)
 
 
+MAX_KEY_COLUMNS = 3
+"""Without `by=`, at most this many varying keys get a column of their own (the ones with
+the most distinct values); the others share one wrapped column, so that the table stays
+readable however many keys a mixed history varies."""
+
+
+def column_keys(runs: list[Run], keys: list[str]) -> tuple[list[str], list[str]]:
+    """(keys shown as columns, keys folded into the `other overrides` column)."""
+    ranked = sorted(keys, key=lambda k: (-len({run.value(k) for run in runs}), k))
+    return sorted(ranked[:MAX_KEY_COLUMNS]), sorted(ranked[MAX_KEY_COLUMNS:])
+
+
 def summarize_runs(runs: list[Run], keys: list[str], objective: str) -> list[dict]:
     groups: dict[tuple[str, ...], list[Run]] = defaultdict(list)
     for run in runs:
@@ -71,13 +83,23 @@ def summarize(cfg) -> float:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
-    table = Table(title=f"{root}: {cfg.objective} eval return over seeds, best first")
-    for col in ["#", *keys, "done/runs", "failed", "mean ± std", "best", "frames", "wall s"]:
-        table.add_column(col, no_wrap=col not in keys)
+    shown, folded = (keys, []) if cfg.by else column_keys(runs, keys)
+    table = Table(title=f"{root}: {cfg.objective} eval return over seeds, best first",
+                  caption=f"{len(rows)} groups of {len(runs)} runs (seeds pooled)"
+                  + (f"; grouped by {len(keys)} varying keys" if folded else ""))
+    table.add_column("#", no_wrap=True)
+    for key in shown:
+        table.add_column(key, overflow="fold")
+    if folded:
+        table.add_column("other overrides", overflow="fold")
+    for col in ("done/runs", "mean ± std", "best", "frames", "wall s"):
+        table.add_column(col, overflow="fold")
     for r in rows:
-        table.add_row(str(r["rank"]), *(r[k] for k in keys), f"{r['done']}/{r['runs']}",
-                      str(r["failed"]), f"{_f(r['mean'])} ± {_f(r['std'])}", _f(r["best"]),
-                      f"{r['frames']:,}", f"{r['wall_time_s']:.0f}")
+        other = [", ".join(f"{k}={r[k]}" for k in folded)] if folded else []
+        runs_text = f"{r['done']}/{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
+        table.add_row(str(r["rank"]), *(r[k] for k in shown), *other, runs_text,
+                      f"{_f(r['mean'])} ± {_f(r['std'])}", _f(r["best"]), f"{r['frames']:,}",
+                      f"{r['wall_time_s']:.0f}")
     console.print(table)
-    console.print(f"wrote {out}")
+    console.print(f"{len(rows)} groups; wrote {out}")
     return float(len(rows))

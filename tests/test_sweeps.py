@@ -107,3 +107,38 @@ def test_launcher_presets_compose(tmp_path):
     launcher = OmegaConf.create(proc.stdout).hydra.launcher
     assert launcher.partition == "gpu" and launcher.cpus_per_task == 1
     assert "SlurmLauncher" in launcher._target_
+
+
+def test_summarize_keeps_a_mixed_history_readable(tmp_path):
+    """Four runs that differ in five keys: at most three key columns, the rest in one wrapped
+    column, and the number of groups said; the CSV keeps every key."""
+    root = tmp_path / "history"
+    varied = [("agent.tau", "0.001", "0.002", "0.003", "0.004"),
+              ("agent.batch_size", "16", "32", "48", "64"), ("noise.sigma", "0.1", "0.2", "0.1", "0.2"),
+              ("agent.actor_lr", "0.001", "0.001", "0.0001", "0.0001"),
+              ("buffer.capacity", "1000", "1000", "1000", "2000")]
+    for i in range(4):
+        proc = run_ddpg(["train", *TINY_SWEEP, *(f"{k}={v[i]}" for k, *v in varied),
+                         f"hydra.run.dir={root}/run{i}"], tmp_path)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    wide = run_ddpg(["summarize", str(root)], tmp_path, env={"COLUMNS": "250"})
+    assert wide.returncode == 0, wide.stderr[-2000:]
+    header = next(ln for ln in wide.stderr.splitlines() if "done/runs" in ln)
+    assert "other overrides" in header and "4 groups of 4 runs" in wide.stderr
+    assert sum(f" {key} " in header for key, *_ in varied) == 3
+    assert "buffer.capacity=" in wide.stderr  # a folded key is named in its cell
+    for width in (120, 80):  # the whole table fits the terminal, cells folded as needed
+        lines = run_ddpg(["summarize", str(root)], tmp_path,
+                         env={"COLUMNS": str(width)}).stderr.splitlines()
+        assert max(len(ln) for ln in lines) <= width
+        border = next(ln for ln in lines if ln.startswith("┏"))
+        assert border.endswith("┓")
+    rows = list(csv.DictReader((root / "summary.csv").open()))
+    assert len(rows) == 4 and all(key in rows[0] for key, *_ in varied)
+
+
+def test_summarize_of_a_directory_without_runs_is_one_line(tmp_path):
+    proc = run_ddpg(["summarize", str(tmp_path)], tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"ddpg: error: no training runs (directories "
+                                                f"with .hydra/config.yaml) under {tmp_path}"]
