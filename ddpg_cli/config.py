@@ -44,10 +44,11 @@ class AgentConfig:
     critic_weight_decay: float = 1e-2
     """L2 weight decay on the critic (coupled into Adam, as `torch.optim.Adam(weight_decay)`);
     the actor has none."""
-    critic_weight_decay_scope: str = "all"
-    """Which critic parameters the decay shrinks: `all` (biases, batch-norm scale and shift and
-    the output layer too), `weights` (every layer's weight matrix) or `hidden_weights` (the
-    hidden layers' weight matrices only, as OpenAI baselines' DDPG)."""
+    critic_weight_decay_scope: str = "hidden_weights"
+    """Which critic parameters the decay shrinks: `hidden_weights` (the hidden layers' weight
+    matrices only, as OpenAI baselines' DDPG; the paper preset), `weights` (every layer's
+    weight matrix) or `all` (biases, batch-norm scale and shift and the output layer too).
+    A checkpoint written before this key existed decayed `all`, and resumes so."""
     reward_scale: float = 1.0
     """The critic learns Q of reward * reward_scale; returns and evals stay unscaled."""
     gamma: float = 0.99

@@ -307,7 +307,9 @@ def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(fused):
     parameters before its step): the actor's loss, computed through the critic, added none."""
     import copy
 
-    agent = agent_for(f"agent.fused={fused}")
+    # no decay: the fused update adds a scoped decay into the gradient buffer, torch.optim
+    # inside its step; either way the loss's own gradient is what is compared here
+    agent = agent_for(f"agent.fused={fused}", "agent.critic_weight_decay=0")
     ref = copy.deepcopy(agent.critic)
     ref_actor_t, ref_critic_t = copy.deepcopy(agent.actor_target), copy.deepcopy(agent.critic_target)
     b = random_batch()

@@ -30,6 +30,10 @@ def test_paper_defaults():
     assert cfg.network.final_init == 3e-3
     assert (cfg.noise.kind, cfg.noise.theta, cfg.noise.sigma, cfg.noise.dt) == ("ou", 0.15, 0.2, 1.0)
     assert cfg.env.suite == "dm_control" and cfg.env.id == "cartpole-swingup"
+    # readings of what the paper leaves open (README): L2 on the hidden layers' weights,
+    # rewards as they come, dm_control actions repeated 3 frames, gymnasium's not at all
+    assert (a.critic_weight_decay_scope, a.reward_scale) == ("hidden_weights", 1.0)
+    assert cfg.env.action_repeat == 3 and compose(["env=pendulum"]).env.action_repeat == 1
 
 
 def test_issue_env_presets_exist():

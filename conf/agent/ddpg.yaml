@@ -2,7 +2,7 @@
 actor_lr: 1.0e-4
 critic_lr: 1.0e-3
 critic_weight_decay: 1.0e-2
-critic_weight_decay_scope: all
+critic_weight_decay_scope: hidden_weights
 reward_scale: 1.0
 gamma: 0.99
 tau: 1.0e-3

@@ -18,6 +18,7 @@ far more slowly in our runs.) Only acting uses the actor in eval mode (running s
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import numpy as np
 import torch
@@ -74,15 +75,19 @@ class DDPG:
         if self.target_networks:
             self.actor_target = _frozen_copy(self.actor)
             self.critic_target = _frozen_copy(self.critic)
-            self._online_params = [*self.actor.parameters(), *self.critic.parameters()]
-            self._target_params = [*self.actor_target.parameters(),
-                                   *self.critic_target.parameters()]
+            self._online_params: list[torch.Tensor] = [*self.actor.parameters(),
+                                                       *self.critic.parameters()]
+            self._target_params: list[torch.Tensor] = [*self.actor_target.parameters(),
+                                                       *self.critic_target.parameters()]
         self.act_dim = act_dim
         # agent.fused: the hand-written update (MLP networks); otherwise autograd, compiled
         # with torch.compile on request
         self.compiled = bool(agent_cfg.get("compile", False))
         self.fused = (bool(agent_cfg.get("fused", True)) and net_cfg.kind == "mlp"
                       and not self.compiled)
+        # torch.optim.Adam, or the fused update's own Adam with the same state_dict keys
+        self.actor_opt: Any
+        self.critic_opt: Any
         if self.fused:
             self._fused = FusedUpdate(self)
             self.actor_opt, self.critic_opt = self._fused.actor_opt, self._fused.critic_opt

@@ -21,6 +21,8 @@ statistics exactly as the modules would (the critic's twice: its own step and th
 
 from __future__ import annotations
 
+from typing import Any, cast
+
 import torch
 from torch import nn
 
@@ -35,17 +37,27 @@ class Layer:
 
     __slots__ = ("kind", "weight", "bias", "weight_grad", "bias_grad", "running_mean",
                  "running_var", "num_batches_tracked", "momentum", "eps")
+    weight: torch.Tensor
+    bias: torch.Tensor
+    weight_grad: torch.Tensor
+    bias_grad: torch.Tensor
+    running_mean: torch.Tensor
+    running_var: torch.Tensor
+    num_batches_tracked: torch.Tensor
+    momentum: float
+    eps: float
 
     def __init__(self, kind: str, m: nn.Module | None = None) -> None:
         self.kind = kind
         if m is None:
             return
-        self.weight, self.bias = m.weight, m.bias
-        self.weight_grad, self.bias_grad = m.weight.grad, m.bias.grad
+        t = cast(Any, m)  # a Linear or BatchNorm1d: its attributes are tensors
+        self.weight, self.bias = t.weight, t.bias
+        self.weight_grad, self.bias_grad = t.weight.grad, t.bias.grad
         if kind == "bn":
-            self.running_mean, self.running_var = m.running_mean, m.running_var
-            self.num_batches_tracked = m.num_batches_tracked
-            self.momentum, self.eps = m.momentum, m.eps
+            self.running_mean, self.running_var = t.running_mean, t.running_var
+            self.num_batches_tracked = t.num_batches_tracked
+            self.momentum, self.eps = t.momentum, t.eps
 
 
 def parse(seq: nn.Sequential) -> list[Layer]:
@@ -210,7 +222,9 @@ class FusedUpdate:
         actor, critic = agent.actor, agent.critic
         self.h_dim = critic.joint_net[0].in_features - agent.act_dim
         n_actor = sum(p.numel() for p in actor.parameters())
-        self.flat, self.grad = flatten_([actor, critic], with_grad=True)
+        self.flat, grad = flatten_([actor, critic], with_grad=True)
+        assert grad is not None
+        self.grad = grad
         self.actor_plan = parse(actor.net)
         self.critic_state_plan = parse(critic.state_net)
         self.critic_joint_plan = parse(critic.joint_net)
@@ -263,7 +277,8 @@ class FusedUpdate:
                 y = torch.addcmul(reward, next_q, (1.0 - terminated) * discount)
 
             # critic: grad of mean w (q - y)^2  (w = 1 unless prioritized)
-            tape_s, tape_j = [], []
+            tape_s: list = []
+            tape_j: list = []
             q = self._q(self.critic_state_plan, self.critic_joint_plan, obs, action, tape_s, tape_j)
             diff = q - y
             self.agent.td_error = diff
@@ -272,17 +287,20 @@ class FusedUpdate:
             torch.mean(q, dim=0, out=self.stats[2])
             g = wdiff.mul(2.0 / batch).unsqueeze(1)
             g_h = backward(self.critic_joint_plan, tape_j, g, slice(0, self.h_dim))
+            assert g_h is not None  # input_cols given: the input's gradient comes back
             backward(self.critic_state_plan, tape_s, g_h, None)
             self.critic_opt.step()
 
             # actor: grad of -mean Q(s, mu(s)) through the updated critic, actor weights only
-            tape_a, tape_j = [], []
+            tape_a: list = []
+            tape_j = []
             a = forward(self.actor_plan, obs, tape_a)
             q_pi = self._q(self.critic_state_plan, self.critic_joint_plan, obs, a, None, tape_j)
             torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
             g = torch.full((batch, 1), -1.0 / batch, device=obs.device)
             g_a = backward(self.critic_joint_plan, tape_j, g, slice(self.h_dim, None),
                            param_grads=False)
+            assert g_a is not None
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()
 

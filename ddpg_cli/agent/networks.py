@@ -17,6 +17,7 @@ from torch import nn
 def fan_in_init_(layer: nn.Linear | nn.Conv2d) -> None:
     fan_in = layer.weight[0].numel()
     bound = 1.0 / math.sqrt(fan_in)
+    assert layer.bias is not None  # every layer here has a bias
     nn.init.uniform_(layer.weight, -bound, bound)
     nn.init.uniform_(layer.bias, -bound, bound)
 

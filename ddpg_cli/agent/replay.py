@@ -149,6 +149,15 @@ class RingState:
     META: tuple[str, ...] = ("pos", "size")
     prio: Prioritized | None = None
     nstep: NStep | None = None
+    # set by each buffer's __init__
+    capacity: int
+    size: int
+    pos: int
+    rng: np.random.Generator
+    last_idx: np.ndarray | None = None  # the slots of the last prioritized sample
+
+    def sample_indices(self, batch_size: int) -> np.ndarray:
+        raise NotImplementedError
 
     @property
     def prioritized(self) -> bool:
@@ -194,6 +203,8 @@ class RingState:
     def update_priorities(self, td_abs) -> None:
         """Priorities of the last sampled batch from its |TD errors| (prioritized only)."""
         if self.prio is not None:
+            if self.last_idx is None:
+                raise RuntimeError("update_priorities() before any sample()")
             td = td_abs.detach().cpu().numpy() if isinstance(td_abs, torch.Tensor) else td_abs
             self.prio.update(self.last_idx, td)
 
@@ -212,7 +223,7 @@ class ReplayBuffer(RingState):
 
     def __init__(
         self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
-        obs_dtype: np.dtype = np.float32, gamma: float = 0.99, n_step: int = 1,
+        obs_dtype: np.dtype | type = np.float32, gamma: float = 0.99, n_step: int = 1,
         prio: Prioritized | None = None,
     ) -> None:
         if capacity < 1:
@@ -221,7 +232,7 @@ class ReplayBuffer(RingState):
         self.packed = len(obs_shape) == 1 and np.dtype(obs_dtype) == np.float32
         if self.packed:  # one row: obs | next_obs | action | reward | terminated | discount
             d, e = int(obs_shape[0]), 2 * int(obs_shape[0]) + act_dim
-            self.columns = {"obs": slice(0, d), "next_obs": slice(d, 2 * d),
+            self.columns: dict[str, slice | int] = {"obs": slice(0, d), "next_obs": slice(d, 2 * d),
                             "action": slice(2 * d, e), "reward": e, "terminated": e + 1,
                             "discount": e + 2}
             self.data = np.zeros((capacity, e + 3), dtype=np.float32)
@@ -260,6 +271,7 @@ class ReplayBuffer(RingState):
         """A uniform batch drawn on the storage's device with torch's default generator
         there. The bound is a tensor, not a Python int, so a captured CUDA graph of this
         call stays correct as the buffer grows."""
+        assert self.data_t is not None and self.size_t is not None, "to_device() first"
         idx = torch.rand(batch_size, device=self.data_t.device).mul_(self.size_t).long()
         rows = self.data_t.index_select(0, idx)
         return {name: rows[:, cols] for name, cols in self.columns.items()}
