@@ -119,3 +119,20 @@ def random_batch(n: int = 64, seed: int = 0) -> dict[str, torch.Tensor]:
         "next_obs": torch.randn(n, OBS, generator=g),
         "terminated": (torch.rand(n, generator=g) < 0.3).float(),
     }
+
+
+def cancelled_by_batch_norm(module) -> set[str]:
+    """Biases that shift the input of a batch norm by a constant (directly, or through one
+    linear layer): the batch norm removes the shift, so their exact gradient is zero; and
+    the running mean of that batch norm, which follows the shift."""
+    names = []
+    for prefix, seq in module.named_children():
+        layers = list(seq.named_children()) if isinstance(seq, torch.nn.Sequential) else []
+        for i, (n, m) in enumerate(layers):
+            after = [type(x) for _, x in layers[i + 1:i + 3]]
+            if not hasattr(m, "bias") or m.bias is None or not after:
+                continue
+            if after[0] is torch.nn.BatchNorm1d or after[:2] == [torch.nn.Linear, torch.nn.BatchNorm1d]:
+                bn = layers[i + 1][0] if after[0] is torch.nn.BatchNorm1d else layers[i + 2][0]
+                names += [f"{prefix}.{n}.bias", f"{prefix}.{bn}.running_mean"]
+    return set(names)

@@ -13,7 +13,7 @@ from ddpg_cli.agent.ddpg import STATS
 from ddpg_cli.agent.networks import build_networks
 from ddpg_cli.agent.noise import GaussianNoise, OUNoise, make_noise
 from ddpg_cli.agent.replay import ReplayBuffer
-from tests.conftest import ACT, OBS, agent_for, compose, random_batch
+from tests.conftest import ACT, OBS, agent_for, cancelled_by_batch_norm, compose, random_batch
 
 
 # ---- noise ------------------------------------------------------------------------------
@@ -195,7 +195,7 @@ def test_fused_update_equals_autograd_update(overrides):
     decays_all = plain.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
     for name, module in plain.modules().items():
         other = fused.modules()[name].state_dict()
-        skip = set() if name == "critic" and decays_all else _cancelled_by_batch_norm(module)
+        skip = set() if name == "critic" and decays_all else cancelled_by_batch_norm(module)
         for key, value in module.state_dict().items():
             if key in skip:
                 continue
@@ -258,23 +258,6 @@ def test_reward_scale_scales_the_bellman_target():
     y1 = plain.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     y2 = scaled.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     torch.testing.assert_close(y2 - y1, (0.1 - 1.0) * b["reward"])
-
-
-def _cancelled_by_batch_norm(module: nn.Module) -> set[str]:
-    """Biases that shift the input of a batch norm by a constant (directly, or through one
-    linear layer): the batch norm removes the shift, so their exact gradient is zero; and
-    the running mean of that batch norm, which follows the shift."""
-    names = []
-    for prefix, seq in module.named_children():
-        layers = list(seq.named_children()) if isinstance(seq, nn.Sequential) else []
-        for i, (n, m) in enumerate(layers):
-            after = [type(x) for _, x in layers[i + 1:i + 3]]
-            if not hasattr(m, "bias") or m.bias is None or not after:
-                continue
-            if after[0] is nn.BatchNorm1d or after[:2] == [nn.Linear, nn.BatchNorm1d]:
-                bn = layers[i + 1][0] if after[0] is nn.BatchNorm1d else layers[i + 2][0]
-                names += [f"{prefix}.{n}.bias", f"{prefix}.{bn}.running_mean"]
-    return set(names)
 
 
 def test_fused_act_equals_the_actor_in_eval_mode():

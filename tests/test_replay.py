@@ -166,7 +166,7 @@ def test_n_step_of_one_is_the_one_step_transition():
 
 # ---- the agent with weights and discounts -----------------------------------------------
 def test_fused_update_with_weights_and_discounts_equals_autograd():
-    from tests.conftest import agent_for, random_batch
+    from tests.conftest import agent_for, cancelled_by_batch_norm, random_batch
 
     fused = agent_for("agent.fused=true")
     plain = agent_for("agent.fused=false")
@@ -177,9 +177,11 @@ def test_fused_update_with_weights_and_discounts_equals_autograd():
         b["discount"] = 0.99 ** torch.randint(1, 4, (64,), generator=g).float()
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
         torch.testing.assert_close(fused.td_error, plain.td_error, atol=2e-6, rtol=1e-5)
+    skip = cancelled_by_batch_norm(plain.critic)  # zero exact gradient, no decay: see there
     for (k, p), (_, q) in zip(fused.critic.state_dict().items(),
                               plain.critic.state_dict().items(), strict=True):
-        torch.testing.assert_close(p, q, atol=2e-6, rtol=0, msg=k)
+        if k not in skip:
+            torch.testing.assert_close(p, q, atol=2e-6, rtol=0, msg=k)
 
 
 def test_weighted_critic_loss_by_hand():
