@@ -103,7 +103,7 @@ def save(path: Path, payload: dict[str, Any]) -> None:
 
 def save_arrays(path: Path, arrays: dict[str, np.ndarray]) -> str:
     """Plain arrays as an uncompressed .npz (no pickles), atomically; returns its sha256."""
-    _atomic_write(path, lambda f: np.savez(f, **arrays))
+    _atomic_write(path, lambda f: np.savez(f, **arrays))  # type: ignore[arg-type]
     return file_sha256(path)
 
 

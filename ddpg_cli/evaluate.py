@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import cast
 
 import gymnasium as gym
 import numpy as np
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG
@@ -18,10 +19,10 @@ from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch
 from ddpg_cli.train import run_episodes
 
 
-def stored_config(data: dict, env_overrides) -> OmegaConf:
+def stored_config(data: dict, env_overrides) -> DictConfig:
     """The training config from the checkpoint with the non-null `env.*` overrides applied."""
     cfg = OmegaConf.create(data["config"])
-    for key, value in OmegaConf.to_container(env_overrides).items():
+    for key, value in cast(dict, OmegaConf.to_container(env_overrides)).items():
         if value is not None:
             cfg.env[key] = value
     return cfg
@@ -58,7 +59,7 @@ class VideoRecorder:
         import imageio.v2 as imageio
 
         path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(path, self.frames, fps=fps, macro_block_size=1)
+        imageio.mimwrite(path, self.frames, fps=fps, macro_block_size=1)  # type: ignore[arg-type]
 
 
 def evaluate(cfg, run_dir: Path) -> float:

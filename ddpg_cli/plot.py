@@ -218,7 +218,8 @@ def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str
     normalised final scores for each pair of groups."""
     from ddpg_cli import stats
 
-    per_task, norm = [], defaultdict(dict)
+    per_task: list[dict] = []
+    norm: dict[str, dict[str, list[float]]] = defaultdict(dict)
     for task in sorted(table):
         for group in _order(list(table[task])):
             runs = table[task][group]

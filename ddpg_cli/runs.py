@@ -14,7 +14,7 @@ import os
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from omegaconf import OmegaConf
 
@@ -158,8 +158,9 @@ def read_run(path: Path) -> Run:
         hydra_cfg = OmegaConf.load(hydra_file)
         found = OmegaConf.select(hydra_cfg, "hydra.runtime.choices", default=None)
         if found is not None:
-            choices = {k: str(v) for k, v in OmegaConf.to_container(found).items()
-                       if not k.startswith("hydra/")}
+            found_dict = cast(dict, OmegaConf.to_container(found))
+            choices = {str(k): str(v) for k, v in found_dict.items()
+                       if not str(k).startswith("hydra/")}
     evals, frames, wall = _metrics(path)
     return Run(path, config, [str(o) for o in overrides], choices, _status(path), evals,
                frames, wall)

@@ -38,11 +38,11 @@ def seed_everything(seed: int) -> None:
 
 def global_rng_state() -> dict:
     """torch, numpy and python's global random states, as plain values and tensors."""
-    _, keys, pos, has_gauss, cached = np.random.get_state()
+    _, keys, pos, has_gauss, cached = np.random.get_state()  # type: ignore[misc]
     version, internal, gauss = random.getstate()
     return {
         "torch": torch.get_rng_state(),
-        "numpy": {"keys": keys.tolist(), "pos": int(pos), "has_gauss": int(has_gauss),
+        "numpy": {"keys": np.asarray(keys).tolist(), "pos": int(pos), "has_gauss": int(has_gauss),
                   "cached": float(cached)},
         "python": {"version": version, "internal": list(internal), "gauss": gauss},
     }

@@ -11,6 +11,7 @@ import csv
 import math
 from collections import defaultdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rich.table import Table
@@ -44,10 +45,10 @@ def summarize_runs(runs: list[Run], keys: list[str], objective: str) -> list[dic
         groups[tuple(run.value(k) for k in keys)].append(run)
     rows = []
     for combo, members in groups.items():
-        values = [r.best_eval if objective == "best" else r.final_eval for r in members
-                  if r.status == "done"]
-        values = [v for v in values if v is not None and math.isfinite(v)]
-        row = {k: v for k, v in zip(keys, combo, strict=True)}
+        got = [r.best_eval if objective == "best" else r.final_eval for r in members
+               if r.status == "done"]
+        values = [v for v in got if v is not None and math.isfinite(v)]
+        row: dict[str, Any] = {k: v for k, v in zip(keys, combo, strict=True)}
         row |= {
             "runs": len(members),
             "done": sum(r.status == "done" for r in members),

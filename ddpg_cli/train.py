@@ -19,6 +19,7 @@ import socket
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -57,7 +58,7 @@ def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episo
             obs, reward, terminated, truncated, _ = env.step(policy(obs))
             if frame_hook:
                 frame_hook(env)
-            total += reward
+            total += float(reward)
             done = terminated or truncated
         returns.append(total)
     return returns
@@ -75,7 +76,7 @@ class StopRequest:
 
     def __init__(self) -> None:
         self.signum: int | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Any] = {}
 
     def _handle(self, signum, frame) -> None:
         if self.signum is not None and signum == signal.SIGINT:
@@ -131,8 +132,10 @@ class Trainer:
         seed_everything(cfg.seed)
         self.env = make_env(cfg.env, cfg.seed)
         self.eval_env = make_env(cfg.env, cfg.seed, evaluation=True)
-        self.obs_shape = tuple(self.env.observation_space.shape)
-        self.act_dim = int(self.env.action_space.shape[0])
+        obs_space, act_space = self.env.observation_space, self.env.action_space
+        assert obs_space.shape is not None and act_space.shape is not None
+        self.obs_shape = tuple(obs_space.shape)
+        self.act_dim = int(act_space.shape[0])
         obs_dtype = self.env.observation_space.dtype
         self.agent = DDPG(cfg.agent, cfg.network, self.obs_shape, self.act_dim, self.device)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
@@ -320,7 +323,7 @@ class Trainer:
                     prev = self.frame
                     frames = info.get("frames", 1)
                     self.frame += frames
-                    ep_return += reward
+                    ep_return += float(reward)
                     ep_len += frames
 
                     if self.frame >= can_update_after:

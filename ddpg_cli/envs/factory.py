@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import difflib
 from collections import deque
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +46,9 @@ class FrameStack(gym.Wrapper):
 
     def __init__(self, env: gym.Env, k: int) -> None:
         super().__init__(env)
-        h, w, c = env.observation_space.shape
+        shape = env.observation_space.shape
+        assert shape is not None and len(shape) == 3, "frames must be HxWx3"
+        h, w, c = shape
         self.k = k
         self._frames: deque[np.ndarray] = deque(maxlen=k)
         self.observation_space = spaces.Box(0, 255, shape=(c * k, h, w), dtype=np.uint8)
@@ -72,6 +75,7 @@ class UnitActions(gym.ActionWrapper):
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
         space = env.action_space
+        assert isinstance(space, spaces.Box)
         self._low = space.low.astype(np.float64)
         self._high = space.high.astype(np.float64)
         self._dtype = space.dtype
@@ -102,7 +106,7 @@ def make_gym_env(env_cfg, seed: int) -> gym.Env:
         close = difflib.get_close_matches(env_id, _gym_ids(), n=8, cutoff=0.5)
         hint = ("closest: " + ", ".join(close)) if close else "see gymnasium.pprint_registry()"
         raise UserError(f"unknown gymnasium id '{env_id}' (env.id); {hint}")
-    kwargs = {"render_mode": "rgb_array"}
+    kwargs: dict[str, Any] = {"render_mode": "rgb_array"}
     if env_cfg.max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(env_cfg.max_episode_steps)
     try:
@@ -163,14 +167,14 @@ def env_rng_state(env: gym.Env) -> dict:
     """The env's own random state (initial states, task noise) as plain values."""
     base = env.unwrapped
     if isinstance(base, DMCEnv):
-        _, keys, pos, has_gauss, cached = base.task_random.get_state()
-        return {"kind": "RandomState", "keys": keys.tolist(), "pos": int(pos),
+        _, keys, pos, has_gauss, cached = base.task_random.get_state()  # type: ignore[misc]
+        return {"kind": "RandomState", "keys": np.asarray(keys).tolist(), "pos": int(pos),
                 "has_gauss": int(has_gauss), "cached": float(cached)}
     return {"kind": "Generator", "state": base.np_random.bit_generator.state}
 
 
 def set_env_rng_state(env: gym.Env, state: dict) -> None:
-    base = env.unwrapped
+    base: Any = env.unwrapped
     if state["kind"] == "RandomState":
         keys = np.asarray(state["keys"], dtype=np.uint32)
         base.task_random.set_state(
