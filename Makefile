@@ -32,8 +32,11 @@ test-fast: install
 check-tuned: install
 	$(BIN)/python -m pytest -m slow -k tuned_preset $(PYTEST_ARGS)
 
+# ruff's lint (complexity included: C901), its formatting, and mypy over the package
 lint: install
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy ddpg_cli
 
 # Throughput against Stable-Baselines3: a separate environment, never the project's own deps.
 BENCH_VENV ?= bench/.venv-bench

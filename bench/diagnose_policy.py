@@ -53,17 +53,26 @@ def diagnose(path: str) -> None:
         # the critic's Q over an action grid at the visited states (critic in train mode = batch stats)
         grid = torch.linspace(-1, 1, 21)
         a_pi = torch.as_tensor(acts)
-        qs = torch.stack([agent.critic(x, torch.cat([torch.full_like(a_pi[:, :1], float(g)),
-                                                     a_pi[:, 1:]], 1)) for g in grid], 1)
+        qs = torch.stack(
+            [
+                agent.critic(x, torch.cat([torch.full_like(a_pi[:, :1], float(g)), a_pi[:, 1:]], 1))
+                for g in grid
+            ],
+            1,
+        )
         q_pi = agent.critic(x, a_pi)
     best_a = grid[qs.argmax(1)].numpy()
     print(f"{path}: step {d['step']} return {total:.1f}")
-    print(f"  actions: mean {acts.mean():+.3f}, |a|>0.99: {np.mean(np.abs(acts) > 0.99):.2f}, "
-          f"pre-tanh |median| {np.median(np.abs(pre)):.2f}, max {np.abs(pre).max():.1f}")
-    print(f"  state[0] (cartpole: cart position) first/last: {obss[0, 0]:+.2f} / {obss[-1, 0]:+.2f}; "
-          f"Q(s,mu(s)) mean {q_pi.mean():.1f}; argmax_a Q mean {best_a.mean():+.2f}, "
-          f"agree sign with mu: {np.mean(np.sign(best_a) == np.sign(acts[:, 0])):.2f}; "
-          f"Q range over a (mean over states): {(qs.max(1).values - qs.min(1).values).mean():.2f}")
+    print(
+        f"  actions: mean {acts.mean():+.3f}, |a|>0.99: {np.mean(np.abs(acts) > 0.99):.2f}, "
+        f"pre-tanh |median| {np.median(np.abs(pre)):.2f}, max {np.abs(pre).max():.1f}"
+    )
+    print(
+        f"  state[0] (cartpole: cart position) first/last: {obss[0, 0]:+.2f} / {obss[-1, 0]:+.2f}; "
+        f"Q(s,mu(s)) mean {q_pi.mean():.1f}; argmax_a Q mean {best_a.mean():+.2f}, "
+        f"agree sign with mu: {np.mean(np.sign(best_a) == np.sign(acts[:, 0])):.2f}; "
+        f"Q range over a (mean over states): {(qs.max(1).values - qs.min(1).values).mean():.2f}"
+    )
 
 
 if __name__ == "__main__":

@@ -27,8 +27,14 @@ from ddpg_cli.runs import export_runs
 
 ROOT = Path(__file__).resolve().parent.parent
 # state SAC at 100k environment steps (CURL, Laskin et al. 2020, Table 1)
-REFERENCE = {"cartpole_swingup": 835, "reacher_easy": 746, "cheetah_run": 616,
-             "walker_walk": 891, "finger_spin": 811, "ball_in_cup_catch": 746}
+REFERENCE = {
+    "cartpole_swingup": 835,
+    "reacher_easy": 746,
+    "cheetah_run": 616,
+    "walker_walk": 891,
+    "finger_spin": 811,
+    "ball_in_cup_catch": 746,
+}
 
 
 def ddpg(*args: str) -> list[str]:
@@ -40,8 +46,9 @@ def final_evals(sweep: Path) -> dict[str, list[float]]:
     out: dict[str, list[float]] = {}
     for metrics in sorted(sweep.glob("*/metrics.csv")):
         cfg = (metrics.parent / ".hydra" / "overrides.yaml").read_text()
-        task = next(line.split("=", 1)[1].strip() for line in cfg.splitlines()
-                    if line.strip("- ").startswith("env="))
+        task = next(
+            line.split("=", 1)[1].strip() for line in cfg.splitlines() if line.strip("- ").startswith("env=")
+        )
         with metrics.open(newline="") as f:
             evals = [float(r["return"]) for r in csv.DictReader(f) if r["kind"] == "eval"]
         if evals:
@@ -52,8 +59,9 @@ def final_evals(sweep: Path) -> dict[str, list[float]]:
 def versions() -> dict[str, str]:
     from importlib.metadata import version
 
-    return {p: version(p) for p in ("ddpg", "torch", "dm-control", "mujoco", "gymnasium",
-                                    "hydra-core")} | {"python": sys.version.split()[0]}
+    return {p: version(p) for p in ("ddpg", "torch", "dm-control", "mujoco", "gymnasium", "hydra-core")} | {
+        "python": sys.version.split()[0]
+    }
 
 
 def main() -> None:
@@ -66,20 +74,32 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "learning")
-    parser.add_argument("--sweep-dir", type=Path, default=None,
-                        help="reuse a finished sweep instead of training")
+    parser.add_argument(
+        "--sweep-dir", type=Path, default=None, help="reuse a finished sweep instead of training"
+    )
     parser.add_argument("overrides", nargs="*", help="extra ddpg train overrides")
     args = parser.parse_args()
     tasks = args.tasks.split(",")
-    sweep = args.sweep_dir or (ROOT / "outputs" / "multirun" / "learning" /
-                               time.strftime("%Y-%m-%d_%H-%M-%S"))
-    command = ["train", "-m", f"preset={args.preset}", f"env={','.join(tasks)}",
-               f"seed={','.join(str(s) for s in range(args.seeds))}",
-               f"train.steps={args.steps}", f"eval.every={args.eval_every}",
-               f"eval.episodes={args.episodes}", f"checkpoint.every={args.steps}",
-               "logger.progress=false", "logger.tensorboard=false",
-               "hydra/launcher=joblib", f"hydra.launcher.n_jobs={args.jobs}",
-               f"hydra.sweep.dir={sweep}", *args.overrides]
+    sweep = args.sweep_dir or (
+        ROOT / "outputs" / "multirun" / "learning" / time.strftime("%Y-%m-%d_%H-%M-%S")
+    )
+    command = [
+        "train",
+        "-m",
+        f"preset={args.preset}",
+        f"env={','.join(tasks)}",
+        f"seed={','.join(str(s) for s in range(args.seeds))}",
+        f"train.steps={args.steps}",
+        f"eval.every={args.eval_every}",
+        f"eval.episodes={args.episodes}",
+        f"checkpoint.every={args.steps}",
+        "logger.progress=false",
+        "logger.tensorboard=false",
+        "hydra/launcher=joblib",
+        f"hydra.launcher.n_jobs={args.jobs}",
+        f"hydra.sweep.dir={sweep}",
+        *args.overrides,
+    ]
     t0 = time.perf_counter()
     if args.sweep_dir is None:
         print("running: ddpg", " ".join(command), flush=True)
@@ -88,28 +108,52 @@ def main() -> None:
     finals = final_evals(sweep)
 
     args.out.mkdir(parents=True, exist_ok=True)
-    subprocess.run(ddpg("plot", str(sweep), f"out={args.out}", "group_by=preset"), check=True,
-                   cwd=ROOT)
+    subprocess.run(ddpg("plot", str(sweep), f"out={args.out}", "group_by=preset"), check=True, cwd=ROOT)
     rows = []
     for task in tasks:
         got = finals.get(task, [])
         med = statistics.median(got) if got else float("nan")
         ref = REFERENCE.get(task)
-        rows.append({"task": task, "runs": len(got), "median": med, "returns": got,
-                     "reference": ref, "met": bool(got) and ref is not None and med >= ref})
-    lines = ["| task | frames | runs | median final eval | runs' finals | state SAC @100k | met |",
-             "|---|---|---|---|---|---|---|"]
+        rows.append(
+            {
+                "task": task,
+                "runs": len(got),
+                "median": med,
+                "returns": got,
+                "reference": ref,
+                "met": bool(got) and ref is not None and med >= ref,
+            }
+        )
+    lines = [
+        "| task | frames | runs | median final eval | runs' finals | state SAC @100k | met |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         finals_txt = ", ".join(f"{v:.0f}" for v in r["returns"])
-        lines.append(f"| {r['task']} | {args.steps:,} | {r['runs']} | {r['median']:.1f} | "
-                     f"{finals_txt} | {r['reference']} | {'yes' if r['met'] else 'no'} |")
+        lines.append(
+            f"| {r['task']} | {args.steps:,} | {r['runs']} | {r['median']:.1f} | "
+            f"{finals_txt} | {r['reference']} | {'yes' if r['met'] else 'no'} |"
+        )
     table = "\n".join(lines)
     print(table)
     (args.out / "table.md").write_text(table + "\n")
-    (args.out / "results.json").write_text(json.dumps({
-        "command": "ddpg " + " ".join(command), "preset": args.preset, "steps": args.steps,
-        "seeds": args.seeds, "episodes": args.episodes, "wall_time_s": wall,
-        "date": date.today().isoformat(), "versions": versions(), "rows": rows}, indent=2) + "\n")
+    (args.out / "results.json").write_text(
+        json.dumps(
+            {
+                "command": "ddpg " + " ".join(command),
+                "preset": args.preset,
+                "steps": args.steps,
+                "seeds": args.seeds,
+                "episodes": args.episodes,
+                "wall_time_s": wall,
+                "date": date.today().isoformat(),
+                "versions": versions(),
+                "rows": rows,
+            },
+            indent=2,
+        )
+        + "\n"
+    )
     runs = args.out / "runs"
     shutil.rmtree(runs, ignore_errors=True)
     export_runs(sorted(p for p in sweep.iterdir() if (p / "metrics.csv").exists()), runs)

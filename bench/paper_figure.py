@@ -38,12 +38,16 @@ from ddpg_cli.runs import export_runs, find_runs  # noqa: E402
 
 # The paper's Table 1 (normalised: random 0, planner 1): lowd = DDPG, cntrl = no target
 # network with batch norm, pix = DDPG from pixels.
-PAPER = {"cartpole-balance": ("cartpole balance", 0.951, -0.468, 0.335),
-         "cartpole-swingup": ("cartpole swing-up", 0.844, 0.244, 0.482),
-         "Pendulum-v1": ("pendulum (the paper's own MuJoCo swing-up task)", 0.946, 0.099, 0.663),
-         "pendulum-swingup": ("pendulum", 0.946, 0.099, 0.663)}
-CLAIMS = [("a", "target networks beat none", [("target_bn", "dpg_bn"), ("target", "dpg")]),
-          ("b", "batch norm helps", [("target_bn", "target"), ("dpg_bn", "dpg")])]
+PAPER = {
+    "cartpole-balance": ("cartpole balance", 0.951, -0.468, 0.335),
+    "cartpole-swingup": ("cartpole swing-up", 0.844, 0.244, 0.482),
+    "Pendulum-v1": ("pendulum (the paper's own MuJoCo swing-up task)", 0.946, 0.099, 0.663),
+    "pendulum-swingup": ("pendulum", 0.946, 0.099, 0.663),
+}
+CLAIMS = [
+    ("a", "target networks beat none", [("target_bn", "dpg_bn"), ("target", "dpg")]),
+    ("b", "batch norm helps", [("target_bn", "target"), ("dpg_bn", "dpg")]),
+]
 
 
 def verdict(low: float, high: float) -> str:
@@ -81,13 +85,16 @@ def main() -> None:
 
     def normalised(run, value: float) -> float:
         env = run.config.env
-        rand = next(v for k, v in randoms.items()
-                    if k.startswith(f"{env.suite}:{env.id}:repeat={env.action_repeat}:"))
+        rand = next(
+            v for k, v in randoms.items() if k.startswith(f"{env.suite}:{env.id}:repeat={env.action_repeat}:")
+        )
         return (value - rand) / (max_return(env) - rand)
 
-    lines = ["| task | ours: target_bn (DDPG) | paper lowd | ours: dpg_bn (no target, BN) | "
-             "paper cntrl | ours: pixels | paper pix | frames (low-dim / pixels) |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| task | ours: target_bn (DDPG) | paper lowd | ours: dpg_bn (no target, BN) | "
+        "paper cntrl | ours: pixels | paper pix | frames (low-dim / pixels) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for task in sorted({t for t, _ in by}):
         name, lowd, cntrl, pix = PAPER.get(task, (task, np.nan, np.nan, np.nan))
         cells, frames = [], []
@@ -101,39 +108,52 @@ def main() -> None:
             point, low, high = stats.bootstrap_ci(stats.iqm, stats.as_matrix([scores]))
             cells.append(f"{point:.2f} [{low:.2f}, {high:.2f}] (n={len(scores)})")
             frames.append(f"{max(r.evals[-1][0] for r in group):,}")
-        lines.append(f"| {task} (paper: {name}) | {cells[0]} | {lowd} | {cells[1]} | {cntrl} | "
-                     f"{cells[2]} | {pix} | {frames[0]} / {frames[2]} |")
+        lines.append(
+            f"| {task} (paper: {name}) | {cells[0]} | {lowd} | {cells[1]} | {cntrl} | "
+            f"{cells[2]} | {pix} | {frames[0]} / {frames[2]} |"
+        )
     table = "\n".join(lines)
 
-    out = ["## Verdicts on the paper's claims", "",
-           "P(A > B): the probability that a run of A ends above a run of B (final normalised "
-           "score), averaged over the tasks both have; 95% stratified bootstrap interval.", "",
-           "| claim | A | B | tasks | P(A > B) | 95% CI | verdict |", "|---|---|---|---|---|---|---|"]
+    out = [
+        "## Verdicts on the paper's claims",
+        "",
+        "P(A > B): the probability that a run of A ends above a run of B (final normalised "
+        "score), averaged over the tasks both have; 95% stratified bootstrap interval.",
+        "",
+        "| claim | A | B | tasks | P(A > B) | 95% CI | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
     found = {(r["a"], r["b"]): r for r in result["improvement"]}
     for key, text, pairs in CLAIMS:
         for a, b in pairs:
             if (a, b) in found:
                 r = found[(a, b)]
-                out.append(f"| ({key}) {text} | {a} | {b} | {r['tasks']} | {r['p']:.2f} | "
-                           f"[{r['low']:.2f}, {r['high']:.2f}] | {verdict(r['low'], r['high'])} |")
+                out.append(
+                    f"| ({key}) {text} | {a} | {b} | {r['tasks']} | {r['p']:.2f} | "
+                    f"[{r['low']:.2f}, {r['high']:.2f}] | {verdict(r['low'], r['high'])} |"
+                )
     pix_tasks = sorted({t for t, v in by if v == "pixels"})
     for task in pix_tasks:
         f = args.pixel_frames
         px = [normalised(r, v) for r in by[(task, "pixels")] if (v := score_at(r, f)) is not None]
-        ld = [normalised(r, v) for r in by.get((task, "target_bn"), [])
-              if (v := score_at(r, f)) is not None]
+        ld = [normalised(r, v) for r in by.get((task, "target_bn"), []) if (v := score_at(r, f)) is not None]
         if not px or not ld:
             continue
-        p, lo, hi = stats.bootstrap_ci(stats.probability_of_improvement, stats.as_matrix([ld]),
-                                       stats.as_matrix([px]))
+        p, lo, hi = stats.bootstrap_ci(
+            stats.probability_of_improvement, stats.as_matrix([ld]), stats.as_matrix([px])
+        )
         ipx, ild = stats.iqm(stats.as_matrix([px])), stats.iqm(stats.as_matrix([ld]))
-        out.append(f"| (c) pixels reach a fraction of low-dim, at {f:,} frames | target_bn | "
-                   f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | IQM normalised: "
-                   f"low-dim {ild:.2f}, pixels {ipx:.2f} |")
-    text = ("## Table 1 form (normalised final score: IQM over seeds, 95% stratified bootstrap "
-            "interval)\n\n" + table + "\n\nOurs: (R - R_random) / (R_max - R_random), R_max = "
-            "1000 for dm_control and 0 for Pendulum-v1; the paper's: random 0, planner 1. "
-            "Pendulum-v1 stands in for the paper's own pendulum task.\n\n" + "\n".join(out) + "\n")
+        out.append(
+            f"| (c) pixels reach a fraction of low-dim, at {f:,} frames | target_bn | "
+            f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | IQM normalised: "
+            f"low-dim {ild:.2f}, pixels {ipx:.2f} |"
+        )
+    text = (
+        "## Table 1 form (normalised final score: IQM over seeds, 95% stratified bootstrap "
+        "interval)\n\n" + table + "\n\nOurs: (R - R_random) / (R_max - R_random), R_max = "
+        "1000 for dm_control and 0 for Pendulum-v1; the paper's: random 0, planner 1. "
+        "Pendulum-v1 stands in for the paper's own pendulum task.\n\n" + "\n".join(out) + "\n"
+    )
     (args.out / "table1.md").write_text(text)
     print(text)
 

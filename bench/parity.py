@@ -57,25 +57,52 @@ def cpu_model() -> str:
 def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple[int, float]]:
     env, _, _ = TASKS[task]
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [ddpg, "train", f"env={env}", f"seed={seed}", f"train.steps={frames}",
-               f"eval.every={every}", "eval.episodes=10", "network.batch_norm=false",
-               f"agent.tau={TAU}", f"agent.actor_lr={LR}", f"agent.critic_lr={LR}",
-               "agent.critic_weight_decay=0", "noise=gaussian", f"noise.sigma={SIGMA}",
-               f"agent.batch_size={BATCH}", f"agent.warmup_steps={WARMUP}",
-               "env.action_repeat=1", "threads=1", "device=cpu",
-               f"checkpoint.every={frames}", "checkpoint.buffer=false",
-               "logger.progress=false", "logger.tensorboard=false", f"hydra.run.dir={tmp}"]
+        cmd = [
+            ddpg,
+            "train",
+            f"env={env}",
+            f"seed={seed}",
+            f"train.steps={frames}",
+            f"eval.every={every}",
+            "eval.episodes=10",
+            "network.batch_norm=false",
+            f"agent.tau={TAU}",
+            f"agent.actor_lr={LR}",
+            f"agent.critic_lr={LR}",
+            "agent.critic_weight_decay=0",
+            "noise=gaussian",
+            f"noise.sigma={SIGMA}",
+            f"agent.batch_size={BATCH}",
+            f"agent.warmup_steps={WARMUP}",
+            "env.action_repeat=1",
+            "threads=1",
+            "device=cpu",
+            f"checkpoint.every={frames}",
+            "checkpoint.buffer=false",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={tmp}",
+        ]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
         with open(Path(tmp) / "metrics.csv", newline="") as f:
-            return [(int(r["step"]), float(r["return"])) for r in csv.DictReader(f)
-                    if r["kind"] == "eval"]
+            return [(int(r["step"]), float(r["return"])) for r in csv.DictReader(f) if r["kind"] == "eval"]
 
 
 def sb3(task: str, seed: int, frames: int, every: int) -> list[tuple[int, float]]:
-    cmd = [sys.executable, __file__, "--worker", task, "--seed", str(seed),
-           "--frames", str(frames), "--eval-every", str(every)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        task,
+        "--seed",
+        str(seed),
+        "--frames",
+        str(frames),
+        "--eval-every",
+        str(every),
+    ]
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     return [tuple(x) for x in json.loads(out.strip().splitlines()[-1])]
 
@@ -96,6 +123,7 @@ def sb3_worker(task: str, seed: int, frames: int, every: int) -> None:
         if gym_id.startswith("dm_control/"):
             import shimmy
             from gymnasium.wrappers import FlattenObservation
+
             gym.register_envs(shimmy)
             return FlattenObservation(gym.make(gym_id))
         return gym.make(gym_id)
@@ -121,11 +149,22 @@ def sb3_worker(task: str, seed: int, frames: int, every: int) -> None:
             return True
 
     act_dim = env.action_space.shape[0]
-    model = DDPG("MlpPolicy", env, learning_rate=LR, buffer_size=1_000_000,
-                 learning_starts=WARMUP, batch_size=BATCH, tau=TAU, gamma=0.99, train_freq=1,
-                 gradient_steps=1, device="cpu", seed=seed,
-                 action_noise=NormalActionNoise(np.zeros(act_dim), SIGMA * np.ones(act_dim)),
-                 policy_kwargs={"net_arch": [400, 300]})
+    model = DDPG(
+        "MlpPolicy",
+        env,
+        learning_rate=LR,
+        buffer_size=1_000_000,
+        learning_starts=WARMUP,
+        batch_size=BATCH,
+        tau=TAU,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        device="cpu",
+        seed=seed,
+        action_noise=NormalActionNoise(np.zeros(act_dim), SIGMA * np.ones(act_dim)),
+        policy_kwargs={"net_arch": [400, 300]},
+    )
     model.learn(frames, callback=Evaluate())
     print(json.dumps(curve))
 
@@ -148,8 +187,13 @@ def plot(results: list[dict], out: Path) -> None:
             values = np.array([[v for _, v in c] for c in runs if len(c) == len(frames)])
             for row in values:
                 ax.plot(frames, row, color=colour, alpha=0.25, lw=1)
-            ax.plot(frames, values.mean(0), color=colour, lw=2,
-                    label=f"{impl} (mean of {len(values)} seeds; thin: each seed)")
+            ax.plot(
+                frames,
+                values.mean(0),
+                color=colour,
+                lw=2,
+                label=f"{impl} (mean of {len(values)} seeds; thin: each seed)",
+            )
         ax.set_title(task)
         ax.set_xlabel("env frames")
         ax.set_ylabel("eval return (10 deterministic episodes)")
@@ -160,8 +204,11 @@ def plot(results: list[dict], out: Path) -> None:
 
 
 def table(results: list[dict]) -> str:
-    lines = ["| task | impl | frames | eval at each checkpoint (mean over seeds) | final per seed "
-             "| final median |", "|---|---|---|---|---|---|"]
+    lines = [
+        "| task | impl | frames | eval at each checkpoint (mean over seeds) | final per seed "
+        "| final median |",
+        "|---|---|---|---|---|---|",
+    ]
     for task in sorted({r["task"] for r in results}):
         for impl in ("ours", "sb3"):
             runs = [r for r in results if r["task"] == task and r["impl"] == impl]
@@ -170,10 +217,12 @@ def table(results: list[dict]) -> str:
             n = min(len(r["curve"]) for r in runs)
             means = [statistics.mean(r["curve"][i][1] for r in runs) for i in range(n)]
             finals = [r["curve"][-1][1] for r in runs]
-            lines.append(f"| {task} | {impl} | {runs[0]['curve'][-1][0]:,} | "
-                         f"{', '.join(f'{m:.0f}' for m in means)} | "
-                         f"{', '.join(f'{v:.0f}' for v in finals)} | "
-                         f"{statistics.median(finals):.0f} |")
+            lines.append(
+                f"| {task} | {impl} | {runs[0]['curve'][-1][0]:,} | "
+                f"{', '.join(f'{m:.0f}' for m in means)} | "
+                f"{', '.join(f'{v:.0f}' for v in finals)} | "
+                f"{statistics.median(finals):.0f} |"
+            )
     return "\n".join(lines)
 
 
@@ -183,8 +232,11 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--eval-every", type=int, default=5000)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--ddpg", default=str(Path(sys.executable).parent / "ddpg"),
-                        help="the ddpg executable to compare (default: beside this python)")
+    parser.add_argument(
+        "--ddpg",
+        default=str(Path(sys.executable).parent / "ddpg"),
+        help="the ddpg executable to compare (default: beside this python)",
+    )
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "parity")
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
@@ -193,18 +245,26 @@ def main() -> None:
     if args.worker:
         sb3_worker(args.worker, args.seed, args.frames, args.eval_every)
         return
-    jobs = [(impl, task, seed) for task in args.tasks.split(",") for seed in range(args.seeds)
-            for impl in ("ours", "sb3")]
+    jobs = [
+        (impl, task, seed)
+        for task in args.tasks.split(",")
+        for seed in range(args.seeds)
+        for impl in ("ours", "sb3")
+    ]
 
     def run(job):
         impl, task, seed = job
         frames = TASKS[task][2]
         t0 = time.perf_counter()
-        curve = (ours(task, seed, frames, args.eval_every, args.ddpg) if impl == "ours"
-                 else sb3(task, seed, frames, args.eval_every))
+        curve = (
+            ours(task, seed, frames, args.eval_every, args.ddpg)
+            if impl == "ours"
+            else sb3(task, seed, frames, args.eval_every)
+        )
         wall = time.perf_counter() - t0
-        print(f"{impl} {task} seed {seed}: {', '.join(f'{v:.0f}' for _, v in curve)} "
-              f"({wall:.0f} s)", flush=True)
+        print(
+            f"{impl} {task} seed {seed}: {', '.join(f'{v:.0f}' for _, v in curve)} ({wall:.0f} s)", flush=True
+        )
         return {"impl": impl, "task": task, "seed": seed, "curve": curve, "wall_s": wall}
 
     t0 = time.perf_counter()
@@ -222,14 +282,31 @@ def main() -> None:
     plot(results, args.out)
     from importlib.metadata import version
 
-    (args.out / "results.json").write_text(json.dumps({
-        "settings": {"warmup": WARMUP, "batch": BATCH, "tau": TAU, "lr": LR, "sigma": SIGMA,
-                     "frames": {t: TASKS[t][2] for t in args.tasks.split(",")}},
-        "differences": DIFFERENCES, "wall_time_s": wall, "date": date.today().isoformat(),
-        "cpu": cpu_model(),
-        "versions": {p: version(p) for p in ("ddpg", "torch", "stable-baselines3", "shimmy",
-                                             "dm-control", "gymnasium")},
-        "results": results}, indent=1) + "\n")
+    (args.out / "results.json").write_text(
+        json.dumps(
+            {
+                "settings": {
+                    "warmup": WARMUP,
+                    "batch": BATCH,
+                    "tau": TAU,
+                    "lr": LR,
+                    "sigma": SIGMA,
+                    "frames": {t: TASKS[t][2] for t in args.tasks.split(",")},
+                },
+                "differences": DIFFERENCES,
+                "wall_time_s": wall,
+                "date": date.today().isoformat(),
+                "cpu": cpu_model(),
+                "versions": {
+                    p: version(p)
+                    for p in ("ddpg", "torch", "stable-baselines3", "shimmy", "dm-control", "gymnasium")
+                },
+                "results": results,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
     print(f"wall time {wall:.0f} s; wrote {args.out}")
 
 

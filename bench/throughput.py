@@ -57,30 +57,53 @@ def run_ours(row: dict, steps: int, threads: int) -> float:
     """`ddpg train` as a user runs it; SPS from metrics.csv's episode-end wall times."""
     start, end = window(row["env"], steps)
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [str(Path(sys.executable).parent / "ddpg"), "train", f"env={row['env']}",
-               f"train.steps={end}", f"agent.warmup_steps={WARMUP}",
-               f"agent.batch_size={row['batch']}", f"network.hidden_sizes=[{row['hidden']}]",
-               f"network.batch_norm={str(row['bn']).lower()}", f"threads={threads}",
-               "device=cpu", f"eval.every={10 * end}", "eval.episodes=1",
-               f"checkpoint.every={10 * end}", "checkpoint.buffer=false",
-               "logger.progress=false", "logger.tensorboard=false", f"hydra.run.dir={tmp}",
-               *row.get("overrides", [])]
+        cmd = [
+            str(Path(sys.executable).parent / "ddpg"),
+            "train",
+            f"env={row['env']}",
+            f"train.steps={end}",
+            f"agent.warmup_steps={WARMUP}",
+            f"agent.batch_size={row['batch']}",
+            f"network.hidden_sizes=[{row['hidden']}]",
+            f"network.batch_norm={str(row['bn']).lower()}",
+            f"threads={threads}",
+            "device=cpu",
+            f"eval.every={10 * end}",
+            "eval.episodes=1",
+            f"checkpoint.every={10 * end}",
+            "checkpoint.buffer=false",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={tmp}",
+            *row.get("overrides", []),
+        ]
         done = subprocess.run(cmd, env=thread_env(threads), capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
         with open(Path(tmp) / "metrics.csv", newline="") as f:
-            at = {int(r["step"]): float(r["wall_time"]) for r in csv.DictReader(f)
-                  if r["kind"] == "train"}
+            at = {int(r["step"]): float(r["wall_time"]) for r in csv.DictReader(f) if r["kind"] == "train"}
     return (end - start) / (at[end] - at[start])
 
 
 def run_sb3(row: dict, steps: int, threads: int) -> float:
     start, end = window(row["env"], steps)
-    cmd = [sys.executable, __file__, "--worker", "sb3", "--env", row["env"],
-           "--batch", str(row["batch"]), "--hidden", row["hidden"], "--steps", str(end),
-           "--threads", str(threads)]
-    out = subprocess.run(cmd, check=True, env=thread_env(threads), capture_output=True,
-                         text=True).stdout
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        "sb3",
+        "--env",
+        row["env"],
+        "--batch",
+        str(row["batch"]),
+        "--hidden",
+        row["hidden"],
+        "--steps",
+        str(end),
+        "--threads",
+        str(threads),
+    ]
+    out = subprocess.run(cmd, check=True, env=thread_env(threads), capture_output=True, text=True).stdout
     times = json.loads(out.strip().splitlines()[-1])
     return (end - start) / (times[str(end)] - times[str(start)])
 
@@ -100,6 +123,7 @@ def sb3_worker(args) -> None:
     else:
         import shimmy
         from gymnasium.wrappers import FlattenObservation
+
         gym.register_envs(shimmy)
         env = FlattenObservation(gym.make("dm_control/cartpole-swingup-v0"))
     start, end = window(args.env, args.steps)
@@ -112,12 +136,22 @@ def sb3_worker(args) -> None:
             return True
 
     act_dim = env.action_space.shape[0]
-    model = DDPG("MlpPolicy", env, learning_rate=1e-3, buffer_size=1_000_000,
-                 learning_starts=WARMUP, batch_size=args.batch, tau=1e-3, gamma=0.99,
-                 train_freq=1, gradient_steps=1, device="cpu", seed=0,
-                 action_noise=OrnsteinUhlenbeckActionNoise(np.zeros(act_dim),
-                                                           0.2 * np.ones(act_dim)),
-                 policy_kwargs={"net_arch": [int(h) for h in args.hidden.split(",")]})
+    model = DDPG(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=1_000_000,
+        learning_starts=WARMUP,
+        batch_size=args.batch,
+        tau=1e-3,
+        gamma=0.99,
+        train_freq=1,
+        gradient_steps=1,
+        device="cpu",
+        seed=0,
+        action_noise=OrnsteinUhlenbeckActionNoise(np.zeros(act_dim), 0.2 * np.ones(act_dim)),
+        policy_kwargs={"net_arch": [int(h) for h in args.hidden.split(",")]},
+    )
     model.learn(end, callback=Stamp())
     print(json.dumps(stamps))
 
@@ -138,10 +172,17 @@ def limit_worker(args) -> None:
 
     register()
     with initialize_config_dir(config_dir=str(conf_dir()), version_base="1.3"):
-        cfg = compose("train", overrides=[
-            f"env={args.env}", f"agent.batch_size={args.batch}",
-            f"network.hidden_sizes=[{args.hidden}]", f"network.batch_norm={args.bn}",
-            "agent.fused=true", "buffer.capacity=100000"])
+        cfg = compose(
+            "train",
+            overrides=[
+                f"env={args.env}",
+                f"agent.batch_size={args.batch}",
+                f"network.hidden_sizes=[{args.hidden}]",
+                f"network.batch_norm={args.bn}",
+                "agent.fused=true",
+                "buffer.capacity=100000",
+            ],
+        )
     setup_torch(args.threads)
     env = make_env(cfg.env, 0)
     obs_shape, act_dim = env.observation_space.shape, env.action_space.shape[0]
@@ -176,11 +217,23 @@ def limit_worker(args) -> None:
 
 
 def measure_limit(row: dict, threads: int) -> dict:
-    cmd = [sys.executable, __file__, "--worker", "limit", "--env", row["env"], "--batch",
-           str(row["batch"]), "--hidden", row["hidden"], "--bn", str(row["bn"]).lower(),
-           "--threads", str(threads)]
-    out = subprocess.run(cmd, check=True, env=thread_env(threads), capture_output=True,
-                         text=True).stdout
+    cmd = [
+        sys.executable,
+        __file__,
+        "--worker",
+        "limit",
+        "--env",
+        row["env"],
+        "--batch",
+        str(row["batch"]),
+        "--hidden",
+        row["hidden"],
+        "--bn",
+        str(row["bn"]).lower(),
+        "--threads",
+        str(threads),
+    ]
+    out = subprocess.run(cmd, check=True, env=thread_env(threads), capture_output=True, text=True).stdout
     parts = json.loads(out.strip().splitlines()[-1])
     parts["limit_sps"] = 1e6 / (parts["env_us"] + parts["act_us"] + parts["update_us"])
     return parts
@@ -194,23 +247,42 @@ def alternate(row: dict, pairs: int, runs: dict) -> list[list[float]]:
         for sps, run in zip(out, runs.values(), strict=True):
             sps.append(run())
         got = ", ".join(f"{name} {sps[-1]:.0f} SPS" for name, sps in zip(runs, out, strict=True))
-        print(f"  {row['env']} bn={row['bn']} batch={row['batch']} [{row['hidden']}] "
-              f"pair {i + 1}/{pairs}: {got}", flush=True)
+        print(
+            f"  {row['env']} bn={row['bn']} batch={row['batch']} [{row['hidden']}] "
+            f"pair {i + 1}/{pairs}: {got}",
+            flush=True,
+        )
     return out
 
 
 def measure(rows: list[dict], pairs: int, steps: int, threads: int) -> list[dict]:
     out = []
     for row in rows:
-        ours, sb3 = alternate(row, pairs, {"ours": lambda r=row: run_ours(r, steps, threads),
-                                           "SB3": lambda r=row: run_sb3(r, steps, threads)})
+        ours, sb3 = alternate(
+            row,
+            pairs,
+            {
+                "ours": lambda r=row: run_ours(r, steps, threads),
+                "SB3": lambda r=row: run_sb3(r, steps, threads),
+            },
+        )
         limit = measure_limit(row, threads)
         ours_med, sb3_med = statistics.median(ours), statistics.median(sb3)
-        out.append({**row, "threads": threads, "steps": steps,
-                    "window": list(window(row["env"], steps)),
-                    "ours_sps": ours, "sb3_sps": sb3, "ours_median": ours_med,
-                    "sb3_median": sb3_med, "ratio": ours_med / sb3_med, **limit,
-                    "fraction_of_limit": ours_med / limit["limit_sps"]})
+        out.append(
+            {
+                **row,
+                "threads": threads,
+                "steps": steps,
+                "window": list(window(row["env"], steps)),
+                "ours_sps": ours,
+                "sb3_sps": sb3,
+                "ours_median": ours_med,
+                "sb3_median": sb3_med,
+                "ratio": ours_med / sb3_med,
+                **limit,
+                "fraction_of_limit": ours_med / limit["limit_sps"],
+            }
+        )
     return out
 
 
@@ -219,13 +291,27 @@ def measure_buffers(rows: list[dict], pairs: int, steps: int, threads: int) -> l
     out = []
     for row in rows:
         per_row = {**row, "overrides": ["buffer=prioritized"]}
-        uniform, prioritized = alternate(row, pairs, {
-            "uniform": lambda r=row: run_ours(r, steps, threads),
-            "prioritized": lambda r=per_row: run_ours(r, steps, threads)})
+        uniform, prioritized = alternate(
+            row,
+            pairs,
+            {
+                "uniform": lambda r=row: run_ours(r, steps, threads),
+                "prioritized": lambda r=per_row: run_ours(r, steps, threads),
+            },
+        )
         u, p = statistics.median(uniform), statistics.median(prioritized)
-        out.append({**row, "threads": threads, "steps": steps, "uniform_sps": uniform,
-                    "prioritized_sps": prioritized, "uniform_median": u,
-                    "prioritized_median": p, "slowdown": 1.0 - p / u})
+        out.append(
+            {
+                **row,
+                "threads": threads,
+                "steps": steps,
+                "uniform_sps": uniform,
+                "prioritized_sps": prioritized,
+                "uniform_median": u,
+                "prioritized_median": p,
+                "slowdown": 1.0 - p / u,
+            }
+        )
     return out
 
 
@@ -234,14 +320,32 @@ def print_table(title: str, results: list[dict]) -> None:
     from rich.table import Table
 
     table = Table(title=title)
-    for col in ("env", "batch norm", "ours SPS", "SB3 SPS", "ratio", "env us", "act us",
-                "update us", "limit SPS", "of limit"):
+    for col in (
+        "env",
+        "batch norm",
+        "ours SPS",
+        "SB3 SPS",
+        "ratio",
+        "env us",
+        "act us",
+        "update us",
+        "limit SPS",
+        "of limit",
+    ):
         table.add_column(col, justify="left" if col == "env" else "right")
     for r in results:
-        table.add_row(r["env"], "on" if r["bn"] else "off", f"{r['ours_median']:.0f}",
-                      f"{r['sb3_median']:.0f}", f"{r['ratio']:.2f}x", f"{r['env_us']:.0f}",
-                      f"{r['act_us']:.0f}", f"{r['update_us']:.0f}", f"{r['limit_sps']:.0f}",
-                      f"{r['fraction_of_limit']:.2f}")
+        table.add_row(
+            r["env"],
+            "on" if r["bn"] else "off",
+            f"{r['ours_median']:.0f}",
+            f"{r['sb3_median']:.0f}",
+            f"{r['ratio']:.2f}x",
+            f"{r['env_us']:.0f}",
+            f"{r['act_us']:.0f}",
+            f"{r['update_us']:.0f}",
+            f"{r['limit_sps']:.0f}",
+            f"{r['fraction_of_limit']:.2f}",
+        )
     Console(width=140).print(table)
 
 
@@ -253,25 +357,34 @@ def print_buffer_table(title: str, results: list[dict]) -> None:
     for col in ("env", "batch norm", "uniform SPS", "prioritized SPS", "slower by"):
         table.add_column(col, justify="left" if col == "env" else "right")
     for r in results:
-        table.add_row(r["env"], "on" if r["bn"] else "off", f"{r['uniform_median']:.0f}",
-                      f"{r['prioritized_median']:.0f}", f"{100 * r['slowdown']:.1f}%")
+        table.add_row(
+            r["env"],
+            "on" if r["bn"] else "off",
+            f"{r['uniform_median']:.0f}",
+            f"{r['prioritized_median']:.0f}",
+            f"{100 * r['slowdown']:.1f}%",
+        )
     Console(width=140).print(table)
 
 
 def machine() -> dict:
     import torch
 
-    info = {"python": platform.python_version(), "torch": torch.__version__,
-            "cpus": os.cpu_count(), "platform": platform.platform()}
+    info = {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "cpus": os.cpu_count(),
+        "platform": platform.platform(),
+    }
     try:
         import stable_baselines3
+
         info["stable_baselines3"] = stable_baselines3.__version__
     except ImportError:
         pass
     try:
         with open("/proc/cpuinfo") as f:
-            info["cpu"] = next(line.split(":", 1)[1].strip() for line in f
-                               if line.startswith("model name"))
+            info["cpu"] = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
     return info
@@ -297,29 +410,44 @@ def main() -> None:
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
-        raise SystemExit("stable-baselines3 is not installed here: run `make bench`, or "
-                         "bench/.venv-bench/bin/python bench/throughput.py") from None
+        raise SystemExit(
+            "stable-baselines3 is not installed here: run `make bench`, or "
+            "bench/.venv-bench/bin/python bench/throughput.py"
+        ) from None
     envs = ["pendulum"] if args.quick else ["pendulum", "cartpole_swingup"]
     steps = {"pendulum": 2400 if args.quick else 3200, "cartpole_swingup": 4000}
     t0 = time.perf_counter()
     paper, cleanrl = [], []
     for env in envs:
-        paper += measure([{"env": env, "bn": bn, "batch": 64, "hidden": "400,300"}
-                          for bn in (True, False)], args.pairs, steps[env], args.threads)
+        paper += measure(
+            [{"env": env, "bn": bn, "batch": 64, "hidden": "400,300"} for bn in (True, False)],
+            args.pairs,
+            steps[env],
+            args.threads,
+        )
     for env in envs:
-        cleanrl += measure([{"env": env, "bn": False, "batch": 256, "hidden": "256,256"}],
-                           args.pairs, steps[env], args.threads)
+        cleanrl += measure(
+            [{"env": env, "bn": False, "batch": 256, "hidden": "256,256"}],
+            args.pairs,
+            steps[env],
+            args.threads,
+        )
     per = []
     for env in envs:
-        per += measure_buffers([{"env": env, "bn": True, "batch": 64, "hidden": "400,300"}],
-                               args.pairs, steps[env], args.threads)
-    print_table(f"paper settings: 400-300, batch 64, 1 update/step, {args.threads} thread(s)",
-                paper)
-    print_table(f"CleanRL settings: 256-256, batch 256, 1 update/step, {args.threads} thread(s)",
-                cleanrl)
+        per += measure_buffers(
+            [{"env": env, "bn": True, "batch": 64, "hidden": "400,300"}], args.pairs, steps[env], args.threads
+        )
+    print_table(f"paper settings: 400-300, batch 64, 1 update/step, {args.threads} thread(s)", paper)
+    print_table(f"CleanRL settings: 256-256, batch 256, 1 update/step, {args.threads} thread(s)", cleanrl)
     print_buffer_table("buffer=prioritized against uniform: paper settings, ours only", per)
-    result = {"machine": machine(), "pairs": args.pairs, "wall_time_s": time.perf_counter() - t0,
-              "paper_settings": paper, "cleanrl_settings": cleanrl, "prioritized": per}
+    result = {
+        "machine": machine(),
+        "pairs": args.pairs,
+        "wall_time_s": time.perf_counter() - t0,
+        "paper_settings": paper,
+        "cleanrl_settings": cleanrl,
+        "prioritized": per,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out}")

@@ -86,8 +86,10 @@ def _atomic_write(path: Path, write) -> None:
         os.replace(tmp, path)
     except OSError as err:
         Path(tmp).unlink(missing_ok=True)
-        raise DdpgError(f"cannot write checkpoint file {path}: {err.strerror or err}; "
-                        "the checkpoint files already there are left as they were") from None
+        raise DdpgError(
+            f"cannot write checkpoint file {path}: {err.strerror or err}; "
+            "the checkpoint files already there are left as they were"
+        ) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -89,7 +89,7 @@ def with_sweeper_defaults(args: list[str]) -> list[str]:
             extra = SWEEPER_DEFAULTS.get(arg.split("=", 1)[1], [])
             given = {a.split("=", 1)[0] for a in args}
             extra = [e for e in extra if e.split("=", 1)[0] not in given]
-            return [*args[: i + 1], *extra, *args[i + 1:]]  # next to it: before any --flag
+            return [*args[: i + 1], *extra, *args[i + 1 :]]  # next to it: before any --flag
     return args
 
 
@@ -198,8 +198,12 @@ class SweepReport:
                 failed.append(job.name)
         SweepReport.failed = failed
         if failed:
-            print(f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed (their "
-                  f"status.json says why): {'; '.join(failed)}", file=sys.stderr, flush=True)
+            print(
+                f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed (their "
+                f"status.json says why): {'; '.join(failed)}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def __getattr__(self, name):  # the other hooks: nothing to do
         if name.startswith("on_"):
@@ -214,7 +218,7 @@ def compose_error_line(err: BaseException) -> str:
     options = []
     if any(ln.startswith("Available options") for ln in lines):
         start = next(i for i, ln in enumerate(lines) if ln.startswith("Available options"))
-        options = lines[start + 1:]
+        options = lines[start + 1 :]
         if "Config search path:" in options:
             options = options[: options.index("Config search path:")]
     from ddpg_cli.errors import first_line
@@ -284,9 +288,7 @@ def _complete(args: list[str]) -> None:
     line = os.environ.get("COMP_LINE", "")
     words = line.split()
     if any(a.startswith("query") for a in args):
-        typed_command = len(words) >= 2 and (words[1] in COMMANDS) and (
-            line.endswith(" ") or len(words) > 2
-        )
+        typed_command = len(words) >= 2 and (words[1] in COMMANDS) and (line.endswith(" ") or len(words) > 2)
         if not typed_command:
             prefix = words[1] if len(words) >= 2 else ""
             print(" ".join(c for c in COMMANDS if c.startswith(prefix)))
@@ -317,8 +319,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     command, args = argv[0], argv[1:]
     if command not in COMMANDS:
-        print(f"ddpg: error: unknown command '{command}'; choose one of: {', '.join(COMMANDS)}",
-              file=sys.stderr)
+        print(
+            f"ddpg: error: unknown command '{command}'; choose one of: {', '.join(COMMANDS)}", file=sys.stderr
+        )
         sys.exit(2)
     if command in POSITIONAL and args and "=" not in args[0] and not args[0].startswith("-"):
         args = [f"{POSITIONAL[command]}={args[0]}", *args[1:]]

@@ -73,8 +73,9 @@ def evaluate(cfg, run_dir: Path) -> float:
     env = make_env(train_cfg.env, int(train_cfg.seed), evaluation=True)
     try:
         check_shapes(data, env)
-        agent = DDPG(train_cfg.agent, train_cfg.network, tuple(data["obs_shape"]),
-                     int(data["act_dim"]), device)
+        agent = DDPG(
+            train_cfg.agent, train_cfg.network, tuple(data["obs_shape"]), int(data["act_dim"]), device
+        )
         agent.load_state_dict(data["agent"], actor_only=True)
         returns = []
         if cfg.video:
@@ -100,13 +101,18 @@ def evaluate(cfg, run_dir: Path) -> float:
         result["video"] = str(video_path)
     out = Path(run_dir) / "eval.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
-    console.print(summary_table(f"ddpg eval: {train_cfg.env.id} @ {result['step']:,} frames", {
-        "episodes": result["episodes"],
-        "mean return": result["mean"],
-        "std": result["std"],
-        "min": result["min"],
-        "max": result["max"],
-        "eval.json": str(out),
-        **({"video": result["video"]} if cfg.video else {}),
-    }))
+    console.print(
+        summary_table(
+            f"ddpg eval: {train_cfg.env.id} @ {result['step']:,} frames",
+            {
+                "episodes": result["episodes"],
+                "mean return": result["mean"],
+                "std": result["std"],
+                "min": result["min"],
+                "max": result["max"],
+                "eval.json": str(out),
+                **({"video": result["video"]} if cfg.video else {}),
+            },
+        )
+    )
     return result["mean"]

@@ -13,8 +13,16 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 CSV_COLUMNS = [
-    "step", "kind", "episode", "wall_time", "return", "length",
-    "critic_loss", "actor_loss", "q_mean", "sps",
+    "step",
+    "kind",
+    "episode",
+    "wall_time",
+    "return",
+    "length",
+    "critic_loss",
+    "actor_loss",
+    "q_mean",
+    "sps",
 ]
 
 console = Console(stderr=True)

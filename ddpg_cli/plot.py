@@ -38,8 +38,7 @@ DMC_MAX_RETURN = 1000.0
 # gymnasium tasks whose best possible return is known (Pendulum-v1: every reward is <= 0)
 GYM_MAX_RETURN = {"Pendulum-v1": 0.0}
 # the paper's claims as P(A > B) of final scores, where both groups are present
-PAPER_PAIRS = [("target_bn", "dpg_bn"), ("target", "dpg"), ("target_bn", "target"),
-               ("dpg_bn", "dpg")]
+PAPER_PAIRS = [("target_bn", "dpg_bn"), ("target", "dpg"), ("target_bn", "target"), ("dpg_bn", "dpg")]
 
 
 def max_return(env) -> float:
@@ -62,8 +61,7 @@ def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
     rng = np.random.default_rng(seed)
     shape = env.action_space.shape
     try:
-        returns = run_episodes(lambda _: rng.uniform(-1, 1, shape).astype(np.float32), env,
-                               episodes)
+        returns = run_episodes(lambda _: rng.uniform(-1, 1, shape).astype(np.float32), env, episodes)
     finally:
         env.close()
     return float(np.mean(returns))
@@ -137,7 +135,7 @@ def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: st
         ax.set_ylabel("eval return")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    for ax in list(axes.flat)[len(tasks):]:
+    for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
     band_text = "mean ± std over seeds" if band == "std" else "mean, min-max over seeds"
     fig.suptitle(f"{title} ({band_text})", fontsize=10)
@@ -159,22 +157,24 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
             def norm(x, rand=rand, r_max=r_max):
                 return (x - rand) / (r_max - rand)
 
-            rows.append({
-                "task": task,
-                "group": group,
-                "runs": len(runs),
-                "done": sum(r.status == "done" for r in runs),
-                "failed": sum(r.status == "failed" for r in runs),
-                "crashed": sum(r.status == "crashed" for r in runs),
-                "status": _status_counts(runs),
-                "frames": max((r.evals[-1][0] for r in runs if r.evals), default=0),
-                "final_mean": float(np.mean(finals)) if finals else math.nan,
-                "final_std": float(np.std(finals)) if finals else math.nan,
-                "final_best": float(np.max(finals)) if finals else math.nan,
-                "random_return": rand,
-                "norm_mean": norm(float(np.mean(finals))) if finals else math.nan,
-                "norm_best": norm(float(np.max(finals))) if finals else math.nan,
-            })
+            rows.append(
+                {
+                    "task": task,
+                    "group": group,
+                    "runs": len(runs),
+                    "done": sum(r.status == "done" for r in runs),
+                    "failed": sum(r.status == "failed" for r in runs),
+                    "crashed": sum(r.status == "crashed" for r in runs),
+                    "status": _status_counts(runs),
+                    "frames": max((r.evals[-1][0] for r in runs if r.evals), default=0),
+                    "final_mean": float(np.mean(finals)) if finals else math.nan,
+                    "final_std": float(np.std(finals)) if finals else math.nan,
+                    "final_best": float(np.max(finals)) if finals else math.nan,
+                    "random_return": rand,
+                    "norm_mean": norm(float(np.mean(finals))) if finals else math.nan,
+                    "norm_best": norm(float(np.max(finals))) if finals else math.nan,
+                }
+            )
     return rows
 
 
@@ -199,20 +199,26 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
             f"{_f(r['final_best'], 1)} | {_f(r['norm_mean'])} | {_f(r['norm_best'])} |"
         )
     lines.append("")
-    lines.append("Normalised: (R - R_random) / (R_max - R_random), R = final eval return, "
-                 "R_max = 1000 (dm_control), 0 (Pendulum-v1); R_random from uniform random "
-                 "actions.")
+    lines.append(
+        "Normalised: (R - R_random) / (R_max - R_random), R = final eval return, "
+        "R_max = 1000 (dm_control), 0 (Pendulum-v1); R_random from uniform random "
+        "actions."
+    )
     (out_dir / "scores.md").write_text("\n".join(lines) + "\n")
 
 
 def _normalised_finals(runs: list[Run], rand: float) -> list[float]:
     r_max = max_return(runs[0].config.env)
-    return [(r.final_eval - rand) / (r_max - rand) for r in runs
-            if r.final_eval is not None and math.isfinite(r_max)]
+    return [
+        (r.final_eval - rand) / (r_max - rand)
+        for r in runs
+        if r.final_eval is not None and math.isfinite(r_max)
+    ]
 
 
-def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str]],
-                    reps: int = 2000) -> dict[str, list[dict]]:
+def statistics_rows(
+    table, randoms: dict[str, float], pairs: list[tuple[str, str]], reps: int = 2000
+) -> dict[str, list[dict]]:
     """IQM with stratified-bootstrap 95% intervals: of the final return per task and
     group, of the normalised final score per group across its tasks, and P(A > B) of
     normalised final scores for each pair of groups."""
@@ -225,8 +231,9 @@ def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str
             runs = table[task][group]
             finals = [r.final_eval for r in runs if r.final_eval is not None]
             point, low, high = stats.bootstrap_ci(stats.iqm, stats.as_matrix([finals]), reps=reps)
-            per_task.append({"task": task, "group": group, "runs": len(finals), "iqm": point,
-                             "low": low, "high": high})
+            per_task.append(
+                {"task": task, "group": group, "runs": len(finals), "iqm": point, "low": low, "high": high}
+            )
             env = runs[0].config.env
             scores = _normalised_finals(runs, randoms[task + f":{env.action_repeat}"])
             if scores:
@@ -235,9 +242,9 @@ def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str
     for group in _order(list(norm)):
         tasks = sorted(norm[group])
         point, low, high = stats.bootstrap_ci(
-            stats.iqm, stats.as_matrix([norm[group][t] for t in tasks]), reps=reps)
-        overall.append({"group": group, "tasks": ", ".join(tasks), "iqm": point, "low": low,
-                        "high": high})
+            stats.iqm, stats.as_matrix([norm[group][t] for t in tasks]), reps=reps
+        )
+        overall.append({"group": group, "tasks": ", ".join(tasks), "iqm": point, "low": low, "high": high})
     improvement = []
     for a, b in pairs:
         common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
@@ -246,30 +253,54 @@ def statistics_rows(table, randoms: dict[str, float], pairs: list[tuple[str, str
         x = stats.as_matrix([norm[a][t] for t in common])
         y = stats.as_matrix([norm[b][t] for t in common])
         point, low, high = stats.bootstrap_ci(stats.probability_of_improvement, x, y, reps=reps)
-        improvement.append({"a": a, "b": b, "tasks": ", ".join(common), "p": point, "low": low,
-                            "high": high})
+        improvement.append({"a": a, "b": b, "tasks": ", ".join(common), "p": point, "low": low, "high": high})
     return {"per_task": per_task, "overall": overall, "improvement": improvement}
 
 
 def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
-    lines = ["# Aggregate statistics (final evaluations; 95% stratified bootstrap intervals, "
-             "2000 resamples)", "",
-             "## IQM of the normalised final score, across each group's tasks", "",
-             "| group | tasks | IQM | 95% CI |", "|---|---|---|---|"]
-    lines += [f"| {r['group']} | {r['tasks']} | {_f(r['iqm'])} | [{_f(r['low'])}, "
-              f"{_f(r['high'])}] |" for r in result["overall"]]
-    lines += ["", "## IQM of the final return, per task", "",
-              "| task | group | runs | IQM | 95% CI |", "|---|---|---|---|---|"]
-    lines += [f"| {r['task']} | {r['group']} | {r['runs']} | {_f(r['iqm'], 1)} | "
-              f"[{_f(r['low'], 1)}, {_f(r['high'], 1)}] |" for r in result["per_task"]]
+    lines = [
+        "# Aggregate statistics (final evaluations; 95% stratified bootstrap intervals, 2000 resamples)",
+        "",
+        "## IQM of the normalised final score, across each group's tasks",
+        "",
+        "| group | tasks | IQM | 95% CI |",
+        "|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['group']} | {r['tasks']} | {_f(r['iqm'])} | [{_f(r['low'])}, {_f(r['high'])}] |"
+        for r in result["overall"]
+    ]
+    lines += [
+        "",
+        "## IQM of the final return, per task",
+        "",
+        "| task | group | runs | IQM | 95% CI |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['task']} | {r['group']} | {r['runs']} | {_f(r['iqm'], 1)} | "
+        f"[{_f(r['low'], 1)}, {_f(r['high'], 1)}] |"
+        for r in result["per_task"]
+    ]
     if result["improvement"]:
-        lines += ["", "## Probability of improvement: P(a run of A ends above a run of B), "
-                  "averaged over the tasks both have", "",
-                  "| A | B | tasks | P(A > B) | 95% CI |", "|---|---|---|---|---|"]
-        lines += [f"| {r['a']} | {r['b']} | {r['tasks']} | {_f(r['p'], 2)} | "
-                  f"[{_f(r['low'], 2)}, {_f(r['high'], 2)}] |" for r in result["improvement"]]
-    lines += ["", "IQM: mean of the middle 50% of the scores. Normalised score: "
-              "(R - R_random) / (R_max - R_random), as in scores.md."]
+        lines += [
+            "",
+            "## Probability of improvement: P(a run of A ends above a run of B), "
+            "averaged over the tasks both have",
+            "",
+            "| A | B | tasks | P(A > B) | 95% CI |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['a']} | {r['b']} | {r['tasks']} | {_f(r['p'], 2)} | "
+            f"[{_f(r['low'], 2)}, {_f(r['high'], 2)}] |"
+            for r in result["improvement"]
+        ]
+    lines += [
+        "",
+        "IQM: mean of the middle 50% of the scores. Normalised score: "
+        "(R - R_random) / (R_max - R_random), as in scores.md.",
+    ]
     (out_dir / "stats.md").write_text("\n".join(lines) + "\n")
     (out_dir / "stats.json").write_text(json.dumps(result, indent=1) + "\n")
 
@@ -284,8 +315,10 @@ def parse_pairs(text: str | None, groups: set[str]) -> list[tuple[str, str]]:
     for item in str(text).split(","):
         a, sep, b = item.strip().partition(":")
         if not sep or a not in groups or b not in groups:
-            raise UserError(f"compare: '{item.strip()}' is not A:B of two groups; groups here: "
-                            f"{', '.join(sorted(groups))}")
+            raise UserError(
+                f"compare: '{item.strip()}' is not A:B of two groups; groups here: "
+                f"{', '.join(sorted(groups))}"
+            )
         pairs.append((a, b))
     return pairs
 
@@ -295,9 +328,15 @@ def print_scores(rows: list[dict]) -> None:
     for col in ("task", "group", "runs", "mean ± std", "best", "norm", "norm best"):
         table.add_column(col, no_wrap=col in ("task", "group", "mean ± std"))
     for r in rows:
-        table.add_row(r["task"], r["group"], r["status"],
-                      f"{_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)}",
-                      _f(r["final_best"], 1), _f(r["norm_mean"], 2), _f(r["norm_best"], 2))
+        table.add_row(
+            r["task"],
+            r["group"],
+            r["status"],
+            f"{_f(r['final_mean'], 1)} ± {_f(r['final_std'], 1)}",
+            _f(r["final_best"], 1),
+            _f(r["norm_mean"], 2),
+            _f(r["norm_best"], 2),
+        )
     console.print(table)
 
 
@@ -319,6 +358,5 @@ def plot(cfg) -> float:
     print_scores(rows)
     groups = {g for task in table.values() for g in task}
     write_statistics(statistics_rows(table, randoms, parse_pairs(cfg.compare, groups)), out_dir)
-    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}, "
-                  f"{out_dir / 'stats.md'}")
+    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}, {out_dir / 'stats.md'}")
     return float(len(runs))

@@ -83,8 +83,10 @@ class RunLock:
         except OSError:
             holder = os.read(fd, 256).decode(errors="replace").strip() or "another process"
             os.close(fd)
-            raise UserError(f"{self.run_dir} is being written by {holder}: one writer at a "
-                            "time (let that run finish, or stop it, then resume)") from None
+            raise UserError(
+                f"{self.run_dir} is being written by {holder}: one writer at a "
+                "time (let that run finish, or stop it, then resume)"
+            ) from None
         os.ftruncate(fd, 0)
         os.write(fd, f"pid {os.getpid()} on host {socket.gethostname()}\n".encode())
         self._fd = fd
@@ -159,15 +161,18 @@ def read_run(path: Path) -> Run:
         found = OmegaConf.select(hydra_cfg, "hydra.runtime.choices", default=None)
         if found is not None:
             found_dict = cast(dict, OmegaConf.to_container(found))
-            choices = {str(k): str(v) for k, v in found_dict.items()
-                       if not str(k).startswith("hydra/")}
+            choices = {str(k): str(v) for k, v in found_dict.items() if not str(k).startswith("hydra/")}
     evals, frames, wall = _metrics(path)
-    return Run(path, config, [str(o) for o in overrides], choices, _status(path), evals,
-               frames, wall)
+    return Run(path, config, [str(o) for o in overrides], choices, _status(path), evals, frames, wall)
 
 
-RESULT_FILES = ("metrics.csv", "status.json", ".hydra/config.yaml", ".hydra/overrides.yaml",
-                ".hydra/hydra.yaml")
+RESULT_FILES = (
+    "metrics.csv",
+    "status.json",
+    ".hydra/config.yaml",
+    ".hydra/overrides.yaml",
+    ".hydra/hydra.yaml",
+)
 """What a committed result keeps of a run directory (never checkpoints or replay buffers)."""
 
 

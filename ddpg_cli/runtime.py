@@ -42,8 +42,12 @@ def global_rng_state() -> dict:
     version, internal, gauss = random.getstate()
     return {
         "torch": torch.get_rng_state(),
-        "numpy": {"keys": np.asarray(keys).tolist(), "pos": int(pos), "has_gauss": int(has_gauss),
-                  "cached": float(cached)},
+        "numpy": {
+            "keys": np.asarray(keys).tolist(),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached": float(cached),
+        },
         "python": {"version": version, "internal": list(internal), "gauss": gauss},
     }
 
@@ -51,8 +55,9 @@ def global_rng_state() -> dict:
 def set_global_rng_state(state: dict) -> None:
     torch.set_rng_state(state["torch"])
     n = state["numpy"]
-    np.random.set_state(("MT19937", np.asarray(n["keys"], dtype=np.uint32), n["pos"],
-                         n["has_gauss"], n["cached"]))
+    np.random.set_state(
+        ("MT19937", np.asarray(n["keys"], dtype=np.uint32), n["pos"], n["has_gauss"], n["cached"])
+    )
     p = state["python"]
     random.setstate((p["version"], tuple(p["internal"]), p["gauss"]))
 
@@ -88,8 +93,9 @@ def check_known_keys(cfg) -> None:
         name, fields = found[0]
         close = difflib.get_close_matches(name.rsplit(".", 1)[-1], fields, n=3)
         hint = f"; did you mean {', '.join(close)}?" if close else ""
-        raise UserError(f"unknown config key '{name}' (a '+' override added it; the schema "
-                        f"has no such key){hint}")
+        raise UserError(
+            f"unknown config key '{name}' (a '+' override added it; the schema has no such key){hint}"
+        )
 
 
 def validate_train(cfg) -> None:
@@ -114,13 +120,17 @@ def validate_train(cfg) -> None:
     check_range("buffer.alpha", cfg.buffer.alpha, low=0)
     check_range("buffer.beta0", cfg.buffer.beta0, low=0, high=1)
     check_range("buffer.eps", cfg.buffer.eps, low=0, low_open=True)
-    for choice_key, allowed in (("noise.kind", ("ou", "gaussian", "none")),
-                                ("buffer.kind", ("uniform", "prioritized")),
-                                ("agent.critic_weight_decay_scope", DECAY_SCOPES),
-                                ("network.kind", ("mlp", "conv")),
-                                ("env.suite", ("dm_control", "gym")),
-                                ("train.objective", ("final", "best"))):
+    for choice_key, allowed in (
+        ("noise.kind", ("ou", "gaussian", "none")),
+        ("buffer.kind", ("uniform", "prioritized")),
+        ("agent.critic_weight_decay_scope", DECAY_SCOPES),
+        ("network.kind", ("mlp", "conv")),
+        ("env.suite", ("dm_control", "gym")),
+        ("train.objective", ("final", "best")),
+    ):
         check_choice(choice_key, OmegaConf.select(cfg, choice_key), allowed)
     if len(cfg.network.hidden_sizes) < 2 or min(cfg.network.hidden_sizes) < 1:
-        raise UserError("network.hidden_sizes needs at least two positive sizes "
-                        f"(the action enters the critic's 2nd layer), got {list(cfg.network.hidden_sizes)}")
+        raise UserError(
+            "network.hidden_sizes needs at least two positive sizes "
+            f"(the action enters the critic's 2nd layer), got {list(cfg.network.hidden_sizes)}"
+        )

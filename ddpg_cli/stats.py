@@ -35,7 +35,7 @@ def iqm(scores: Scores) -> float:
     if x.size == 0:
         return float("nan")
     cut = int(0.25 * x.size)
-    return float(x[cut: x.size - cut].mean())
+    return float(x[cut : x.size - cut].mean())
 
 
 def probability_of_improvement(x: Scores, y: Scores) -> float:
@@ -60,8 +60,9 @@ def _resample(scores: Scores, rng: np.random.Generator) -> Scores:
     return out
 
 
-def bootstrap_ci(stat: Callable[..., float], *groups: Scores, reps: int = 2000,
-                 level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+def bootstrap_ci(
+    stat: Callable[..., float], *groups: Scores, reps: int = 2000, level: float = 0.95, seed: int = 0
+) -> tuple[float, float, float]:
     """(point estimate, low, high) of `stat(*groups)`; each group is resampled on its own,
     stratified by task."""
     rng = np.random.default_rng(seed)

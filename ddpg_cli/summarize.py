@@ -45,8 +45,7 @@ def summarize_runs(runs: list[Run], keys: list[str], objective: str) -> list[dic
         groups[tuple(run.value(k) for k in keys)].append(run)
     rows = []
     for combo, members in groups.items():
-        got = [r.best_eval if objective == "best" else r.final_eval for r in members
-               if r.status == "done"]
+        got = [r.best_eval if objective == "best" else r.final_eval for r in members if r.status == "done"]
         values = [v for v in got if v is not None and math.isfinite(v)]
         row: dict[str, Any] = {k: v for k, v in zip(keys, combo, strict=True)}
         row |= {
@@ -74,20 +73,20 @@ def summarize(cfg) -> float:
     check_choice("objective", cfg.objective, ("final", "best"))
     root = Path(cfg.dir)
     runs = find_runs(root)
-    keys = ([k.strip() for k in str(cfg.by).split(",") if k.strip()] if cfg.by
-            else varying_keys(runs))
+    keys = [k.strip() for k in str(cfg.by).split(",") if k.strip()] if cfg.by else varying_keys(runs)
     rows = summarize_runs(runs, keys, str(cfg.objective))
     out = root / "summary.csv"
-    columns = ["rank", *keys, "runs", "done", "failed", "mean", "std", "best", "frames",
-               "wall_time_s"]
+    columns = ["rank", *keys, "runs", "done", "failed", "mean", "std", "best", "frames", "wall_time_s"]
     with out.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
     shown, folded = (keys, []) if cfg.by else column_keys(runs, keys)
-    table = Table(title=f"{root}: {cfg.objective} eval return over seeds, best first",
-                  caption=f"{len(rows)} groups of {len(runs)} runs (seeds pooled)"
-                  + (f"; grouped by {len(keys)} varying keys" if folded else ""))
+    table = Table(
+        title=f"{root}: {cfg.objective} eval return over seeds, best first",
+        caption=f"{len(rows)} groups of {len(runs)} runs (seeds pooled)"
+        + (f"; grouped by {len(keys)} varying keys" if folded else ""),
+    )
     table.add_column("#", no_wrap=True)
     for key in shown:
         table.add_column(key, overflow="fold")
@@ -98,9 +97,16 @@ def summarize(cfg) -> float:
     for r in rows:
         other = [", ".join(f"{k}={r[k]}" for k in folded)] if folded else []
         runs_text = f"{r['done']}/{r['runs']}" + (f" ({r['failed']} failed)" if r["failed"] else "")
-        table.add_row(str(r["rank"]), *(r[k] for k in shown), *other, runs_text,
-                      f"{_f(r['mean'])} ± {_f(r['std'])}", _f(r["best"]), f"{r['frames']:,}",
-                      f"{r['wall_time_s']:.0f}")
+        table.add_row(
+            str(r["rank"]),
+            *(r[k] for k in shown),
+            *other,
+            runs_text,
+            f"{_f(r['mean'])} ± {_f(r['std'])}",
+            _f(r["best"]),
+            f"{r['frames']:,}",
+            f"{r['wall_time_s']:.0f}",
+        )
     console.print(table)
     console.print(f"{len(rows)} groups; wrote {out}")
     return float(len(rows))

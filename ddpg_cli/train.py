@@ -45,8 +45,9 @@ from ddpg_cli.runtime import (
 )
 
 
-def run_episodes(policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int,
-                 frame_hook=None) -> list[float]:
+def run_episodes(
+    policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int, frame_hook=None
+) -> list[float]:
     """Episode returns of `policy(obs) -> action`; `frame_hook(env)` runs after each reset/step."""
     returns = []
     for _ in range(episodes):
@@ -139,13 +140,22 @@ class Trainer:
         obs_dtype = self.env.observation_space.dtype
         self.agent = DDPG(cfg.agent, cfg.network, self.obs_shape, self.act_dim, self.device)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
-        self.buffer = make_buffer(cfg.buffer, self.obs_shape, self.act_dim, cfg.seed + 2, obs_dtype,
-                                  frame_stack=cfg.env.frame_stack if cfg.env.pixels else None,
-                                  gamma=float(cfg.agent.gamma))
+        self.buffer = make_buffer(
+            cfg.buffer,
+            self.obs_shape,
+            self.act_dim,
+            cfg.seed + 2,
+            obs_dtype,
+            frame_stack=cfg.env.frame_stack if cfg.env.pixels else None,
+            gamma=float(cfg.agent.gamma),
+        )
         self.rng = np.random.default_rng(cfg.seed + 3)
         # with a GPU the replay lives there too; agent.cudagraphs replays one captured graph
-        self.device_replay = (self.device.type == "cuda" and getattr(self.buffer, "packed", False)
-                              and not self.buffer.prioritized)
+        self.device_replay = (
+            self.device.type == "cuda"
+            and getattr(self.buffer, "packed", False)
+            and not self.buffer.prioritized
+        )
         if self.device_replay:
             self.buffer.to_device(self.device)
         # read in the hot loop: plain ints, no OmegaConf lookups
@@ -153,9 +163,12 @@ class Trainer:
         self.graphed = None
         if cfg.agent.get("cudagraphs", False):
             if not (self.device_replay and self.agent.fused):
-                raise UserError("agent.cudagraphs=true needs device=cuda, MLP networks with "
-                                "agent.fused=true, flat observations and buffer=uniform")
+                raise UserError(
+                    "agent.cudagraphs=true needs device=cuda, MLP networks with "
+                    "agent.fused=true, flat observations and buffer=uniform"
+                )
             from ddpg_cli.agent.fused import GraphedStep
+
             self.graphed = GraphedStep(self._device_update)
         self._compile_pending = self.agent.compiled  # the first update's time is reported
         self.ckpt_dir = self.run_dir / "checkpoints"
@@ -190,8 +203,9 @@ class Trainer:
         stats = self.agent.update(batch)
         if self._compile_pending:
             self._compile_pending = False
-            console.print("agent.compile: the first update (torch.compile) "
-                          f"took {time.perf_counter() - t0:.1f} s")
+            console.print(
+                f"agent.compile: the first update (torch.compile) took {time.perf_counter() - t0:.1f} s"
+            )
         if self.buffer.prioritized:
             self.buffer.update_priorities(self.agent.td_error.abs())
         return stats
@@ -217,8 +231,9 @@ class Trainer:
 
     def check_finite(self, row: dict | None = None) -> None:
         """Stop on a non-finite loss or parameter, before it can reach a checkpoint."""
-        bad = [k for k, v in (row or {}).items()
-               if isinstance(v, float) and not math.isfinite(v) and k != "sps"]
+        bad = [
+            k for k, v in (row or {}).items() if isinstance(v, float) and not math.isfinite(v) and k != "sps"
+        ]
         if not bad:
             for name, module in self.agent.modules().items():
                 if not all(bool(torch.isfinite(p).all()) for p in module.parameters()):
@@ -226,8 +241,7 @@ class Trainer:
         if bad:
             last = self.ckpt_dir / "last.pt"
             kept = f"last good checkpoint: {last}" if last.exists() else "no checkpoint written"
-            raise Diverged(f"training diverged at frame {self.frame}: non-finite "
-                           f"{', '.join(bad)}; {kept}")
+            raise Diverged(f"training diverged at frame {self.frame}: non-finite {', '.join(bad)}; {kept}")
 
     def save(self, name: str) -> None:
         """An agent checkpoint (what `ddpg eval` needs), e.g. best.pt."""
@@ -246,16 +260,20 @@ class Trainer:
             name = f"buffer-{self.frame}.npz"
             sha = checkpoint.save_arrays(self.ckpt_dir / name, self.buffer.state_arrays())
             extra = {"buffer_file": name, "buffer_sha256": sha}
-        checkpoint.save(self.ckpt_dir / "last.pt", {
-            **self.payload(), **extra,
-            "mid_episode": mid_episode,
-            "wall_time": self.wall_offset + time.perf_counter() - self._start,
-            "rng": global_rng_state(),
-            "trainer_rng": self.rng.bit_generator.state,
-            "noise": self.noise.state_dict(),
-            "env_rng": env_rng_state(self.env),
-            "eval_env_rng": env_rng_state(self.eval_env),
-        })
+        checkpoint.save(
+            self.ckpt_dir / "last.pt",
+            {
+                **self.payload(),
+                **extra,
+                "mid_episode": mid_episode,
+                "wall_time": self.wall_offset + time.perf_counter() - self._start,
+                "rng": global_rng_state(),
+                "trainer_rng": self.rng.bit_generator.state,
+                "noise": self.noise.state_dict(),
+                "env_rng": env_rng_state(self.env),
+                "eval_env_rng": env_rng_state(self.eval_env),
+            },
+        )
         for old in self.ckpt_dir.glob("buffer-*.npz"):
             if old.name != extra.get("buffer_file"):
                 old.unlink(missing_ok=True)
@@ -274,16 +292,20 @@ class Trainer:
         self.frame, self.episode = int(data["step"]), int(data["episode"])
         self.best_eval, self.last_eval = float(data["best_eval"]), float(data["last_eval"])
         if "buffer_file" in data:
-            arrays = checkpoint.load_arrays(self.ckpt_dir / data["buffer_file"],
-                                            data["buffer_sha256"])
+            arrays = checkpoint.load_arrays(self.ckpt_dir / data["buffer_file"], data["buffer_sha256"])
             self.buffer.load_state_arrays(arrays)
         self.resumed_from = self.frame
         self.wall_offset = float(data["wall_time"])
         self.redone = truncate_metrics(self.run_dir / "metrics.csv", self.frame)
-        note = ("" if "buffer_file" in data else
-                "; no replay buffer was saved (checkpoint.buffer=false): it starts empty")
-        console.print(f"resumed {self.run_dir} at frame {self.frame:,} from last.pt; "
-                      f"{self.redone:,} frames logged after it are redone{note}")
+        note = (
+            ""
+            if "buffer_file" in data
+            else "; no replay buffer was saved (checkpoint.buffer=false): it starts empty"
+        )
+        console.print(
+            f"resumed {self.run_dir} at frame {self.frame:,} from last.pt; "
+            f"{self.redone:,} frames logged after it are redone{note}"
+        )
 
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool = False) -> float:
@@ -299,7 +321,7 @@ class Trainer:
         obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
         ep_return, ep_len = 0.0, 0
         stats_sum = torch.zeros(len(STATS), device=self.device)  # summed on device, read
-        n_updates = 0                                             # once an episode
+        n_updates = 0  # once an episode
         ep_start_time, ep_start_frame, run_start_frame = start, self.frame, self.frame
         last_ep_return = "-"
         pending_since: int | None = None  # a periodic last.pt waits for the episode's end
@@ -309,8 +331,9 @@ class Trainer:
         stop = StopRequest()
         try:
             with stop, progress_bar(total, cfg.logger.progress) as bar:
-                task = bar.add_task("train", total=total, completed=self.frame, sps=0.0,
-                                    ep_return="-", eval_return="-")
+                task = bar.add_task(
+                    "train", total=total, completed=self.frame, sps=0.0, ep_return="-", eval_return="-"
+                )
                 while self.frame < total:
                     if obs is None:
                         obs, _ = self.env.reset()
@@ -334,10 +357,15 @@ class Trainer:
                     if done:
                         now = time.perf_counter()
                         self.episode += 1
-                        row = {"step": self.frame, "kind": "train", "episode": self.episode,
-                               "wall_time": wall0 + now - start, "return": ep_return,
-                               "length": ep_len,
-                               "sps": (self.frame - ep_start_frame) / max(now - ep_start_time, 1e-9)}
+                        row = {
+                            "step": self.frame,
+                            "kind": "train",
+                            "episode": self.episode,
+                            "wall_time": wall0 + now - start,
+                            "return": ep_return,
+                            "length": ep_len,
+                            "sps": (self.frame - ep_start_frame) / max(now - ep_start_time, 1e-9),
+                        }
                         if n_updates:
                             row |= dict(zip(STATS, (stats_sum / n_updates).tolist(), strict=True))
                         metrics.write(row)
@@ -352,11 +380,16 @@ class Trainer:
                     final = self.frame >= total
                     if _crossed(prev, self.frame, eval_every) or final:
                         value = self.evaluate()
-                        metrics.write({"step": self.frame, "kind": "eval",
-                                       "episode": self.episode,
-                                       "wall_time": wall0 + time.perf_counter() - start,
-                                       "return": value,
-                                       "length": cfg.eval.episodes})
+                        metrics.write(
+                            {
+                                "step": self.frame,
+                                "kind": "eval",
+                                "episode": self.episode,
+                                "wall_time": wall0 + time.perf_counter() - start,
+                                "return": value,
+                                "length": cfg.eval.episodes,
+                            }
+                        )
                         if value > self.best_eval:
                             self.best_eval = value
                             self.save("best.pt")
@@ -369,29 +402,39 @@ class Trainer:
                         pending_since = None
                     if self.frame % 256 < frames or final:
                         elapsed = time.perf_counter() - start
-                        bar.update(task, completed=self.frame,
-                                   sps=(self.frame - run_start_frame) / max(elapsed, 1e-9),
-                                   ep_return=last_ep_return)
+                        bar.update(
+                            task,
+                            completed=self.frame,
+                            sps=(self.frame - run_start_frame) / max(elapsed, 1e-9),
+                            ep_return=last_ep_return,
+                        )
                     if stop.signum:
                         break
         finally:
             metrics.close()
         elapsed = time.perf_counter() - start
         self.interrupted = stop.name
-        console.print(summary_table(f"ddpg train: {cfg.env.id}", {
-            "run dir": str(self.run_dir),
-            "frames": f"{self.frame:,}" + (f" (resumed at {self.resumed_from:,})"
-                                           if self.resumed_from is not None else ""),
-            "episodes": self.episode,
-            "wall time": f"{elapsed:.1f} s",
-            "frames/s": (self.frame - run_start_frame) / max(elapsed, 1e-9),
-            "final eval return": self.last_eval,
-            "best eval return": self.best_eval,
-            "checkpoint": str(self.ckpt_dir / "last.pt"),
-        }))
+        console.print(
+            summary_table(
+                f"ddpg train: {cfg.env.id}",
+                {
+                    "run dir": str(self.run_dir),
+                    "frames": f"{self.frame:,}"
+                    + (f" (resumed at {self.resumed_from:,})" if self.resumed_from is not None else ""),
+                    "episodes": self.episode,
+                    "wall time": f"{elapsed:.1f} s",
+                    "frames/s": (self.frame - run_start_frame) / max(elapsed, 1e-9),
+                    "final eval return": self.last_eval,
+                    "best eval return": self.best_eval,
+                    "checkpoint": str(self.ckpt_dir / "last.pt"),
+                },
+            )
+        )
         if stop.signum:
-            console.print(f"stopped by {stop.name} at frame {self.frame:,}; checkpoint written. "
-                          f"Resume with: ddpg train resume={self.run_dir}")
+            console.print(
+                f"stopped by {stop.name} at frame {self.frame:,}; checkpoint written. "
+                f"Resume with: ddpg train resume={self.run_dir}"
+            )
         return self.best_eval if cfg.train.objective == "best" else self.last_eval
 
 
@@ -407,8 +450,10 @@ def resume_config(cfg, overrides: list[str]):
         if key == "resume" or key.startswith("hydra"):
             continue
         if key not in SAFE_RESUME_KEYS:
-            raise UserError(f"'{item}' would change the run being resumed; with resume= only "
-                            f"{', '.join(SAFE_RESUME_KEYS)} may be given")
+            raise UserError(
+                f"'{item}' would change the run being resumed; with resume= only "
+                f"{', '.join(SAFE_RESUME_KEYS)} may be given"
+            )
         OmegaConf.update(stored, key, OmegaConf.select(cfg, key))
     stored.resume = str(run_dir)
     return stored
@@ -418,8 +463,9 @@ def write_status(run_dir: Path, status: str, **fields) -> None:
     """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
     path = Path(run_dir) / "status.json"
     tmp = path.with_suffix(".json.tmp")
-    fields = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-              for k, v in fields.items()}  # strict JSON: no NaN or Infinity
+    fields = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in fields.items()
+    }  # strict JSON: no NaN or Infinity
     tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
     os.replace(tmp, path)
 
@@ -445,7 +491,12 @@ def _train_locked(cfg, run_dir: Path, resume: bool) -> float:
         write_status(run_dir, "failed", error=f"{type(err).__name__}: {err}".splitlines()[0])
         raise
     status = "interrupted" if trainer.interrupted else "done"
-    write_status(run_dir, status, final_eval=value, best_eval=trainer.best_eval,
-                 frames=trainer.frame, **({"signal": trainer.interrupted}
-                                          if trainer.interrupted else {}))
+    write_status(
+        run_dir,
+        status,
+        final_eval=value,
+        best_eval=trainer.best_eval,
+        frames=trainer.frame,
+        **({"signal": trainer.interrupted} if trainer.interrupted else {}),
+    )
     return value

@@ -21,8 +21,12 @@ DDPG = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "ddpg_cli.
 
 # A run small enough for a test: a few hundred frames, tiny eval, no TensorBoard.
 TINY = [
-    "train.steps=300", "agent.warmup_steps=100", "eval.every=200", "eval.episodes=1",
-    "checkpoint.every=200", "logger.progress=false",
+    "train.steps=300",
+    "agent.warmup_steps=100",
+    "eval.every=200",
+    "eval.episodes=1",
+    "checkpoint.every=200",
+    "logger.progress=false",
 ]
 
 
@@ -53,9 +57,7 @@ def tiny_run(tmp_path):
 
     def make(*overrides: str, env_name: str = "pendulum") -> Path:
         run_dir = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
-        proc = run_ddpg(
-            ["train", f"env={env_name}", *TINY, f"hydra.run.dir={run_dir}", *overrides], tmp_path
-        )
+        proc = run_ddpg(["train", f"env={env_name}", *TINY, f"hydra.run.dir={run_dir}", *overrides], tmp_path)
         assert proc.returncode == 0, proc.stderr[-3000:]
         return run_dir
 
@@ -63,9 +65,16 @@ def tiny_run(tmp_path):
 
 
 # ---- resumable runs (test_resume, test_replay) --------------------------------------------
-SMALL = ["env=pendulum", "agent.warmup_steps=300", "eval.every=400", "eval.episodes=1",
-         "checkpoint.every=400", "logger.progress=false", "logger.tensorboard=false",
-         "network.hidden_sizes=[64,64]"]
+SMALL = [
+    "env=pendulum",
+    "agent.warmup_steps=300",
+    "eval.every=400",
+    "eval.episodes=1",
+    "checkpoint.every=400",
+    "logger.progress=false",
+    "logger.tensorboard=false",
+    "network.hidden_sizes=[64,64]",
+]
 # long enough that six kills land before the run ends, even on a machine 3x faster than
 # this 2-core one (~600 frames/s with these small networks)
 STEPS = 10000
@@ -80,8 +89,9 @@ def curve(run_dir: Path) -> list[tuple]:
 
 def start(args: list[str], cwd: Path, env: dict | None = None) -> subprocess.Popen:
     full = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.Popen([*DDPG, *args], cwd=cwd, env=full, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [*DDPG, *args], cwd=cwd, env=full, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def wait_for(pred, timeout: float = 120, every: float = 0.002) -> bool:
@@ -129,7 +139,7 @@ def cancelled_by_batch_norm(module) -> set[str]:
     for prefix, seq in module.named_children():
         layers = list(seq.named_children()) if isinstance(seq, torch.nn.Sequential) else []
         for i, (n, m) in enumerate(layers):
-            after = [type(x) for _, x in layers[i + 1:i + 3]]
+            after = [type(x) for _, x in layers[i + 1 : i + 3]]
             if not hasattr(m, "bias") or m.bias is None or not after:
                 continue
             if after[0] is torch.nn.BatchNorm1d or after[:2] == [torch.nn.Linear, torch.nn.BatchNorm1d]:

@@ -76,10 +76,18 @@ def test_batch_norm_placement():
     cfg = compose()
     actor, critic = build_networks(cfg.network, (OBS,), ACT)
     kinds = [type(m).__name__ for m in actor.net]
-    assert kinds == ["BatchNorm1d", "Linear", "BatchNorm1d", "ReLU", "Linear", "BatchNorm1d",
-                     "ReLU", "Linear", "Tanh"]
-    assert [type(m).__name__ for m in critic.state_net] == ["BatchNorm1d", "Linear",
-                                                           "BatchNorm1d", "ReLU"]
+    assert kinds == [
+        "BatchNorm1d",
+        "Linear",
+        "BatchNorm1d",
+        "ReLU",
+        "Linear",
+        "BatchNorm1d",
+        "ReLU",
+        "Linear",
+        "Tanh",
+    ]
+    assert [type(m).__name__ for m in critic.state_net] == ["BatchNorm1d", "Linear", "BatchNorm1d", "ReLU"]
     assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.joint_net)
     # the action enters at the critic's 2nd hidden layer
     assert critic.joint_net[0].in_features == 400 + ACT
@@ -128,27 +136,29 @@ def test_soft_update_is_polyak_average():
     agent = agent_for("agent.tau=0.1")
     before = [p.clone() for p in agent.critic_target.parameters()]
     agent.update(random_batch())
-    for old, new, online in zip(before, agent.critic_target.parameters(),
-                                agent.critic.parameters(), strict=True):
+    for old, new, online in zip(
+        before, agent.critic_target.parameters(), agent.critic.parameters(), strict=True
+    ):
         torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
     before = [p.clone() for p in agent.actor_target.parameters()]
     agent.soft_update()
-    for old, new, online in zip(before, agent.actor_target.parameters(),
-                                agent.actor.parameters(), strict=True):
+    for old, new, online in zip(
+        before, agent.actor_target.parameters(), agent.actor.parameters(), strict=True
+    ):
         torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
 
 
 @pytest.mark.parametrize("fused", ["true", "false"])
 def test_update_matches_plain_reference(fused):
     """The agent's update computes the paper's losses: compare with a hand-written one."""
-    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0",
-                      f"agent.fused={fused}")
+    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0", f"agent.fused={fused}")
     ref = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
     b = random_batch()
     stats = dict(zip(STATS, agent.update(b), strict=True))
     with torch.no_grad():
         y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref.critic_target(
-            b["next_obs"], ref.actor_target(b["next_obs"]))
+            b["next_obs"], ref.actor_target(b["next_obs"])
+        )
     critic_loss = ((ref.critic(b["obs"], b["action"]) - y) ** 2).mean()
     torch.testing.assert_close(stats["critic_loss"], critic_loss.detach())
     opt = torch.optim.Adam(ref.critic.parameters(), lr=1e-3)
@@ -167,14 +177,21 @@ def test_update_matches_plain_reference(fused):
         torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
 
 
-@pytest.mark.parametrize("overrides", [
-    [], ["network.batch_norm=false"], ["variant=dpg"], ["variant=dpg_bn"],
-    ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
-    ["agent.critic_weight_decay_scope=hidden_weights"],
-    ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
-    ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
-    ["agent.reward_scale=0.1"], ["agent.critic_weight_decay=0"],
-])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["network.batch_norm=false"],
+        ["variant=dpg"],
+        ["variant=dpg_bn"],
+        ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
+        ["agent.critic_weight_decay_scope=hidden_weights"],
+        ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
+        ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
+        ["agent.reward_scale=0.1"],
+        ["agent.critic_weight_decay=0"],
+    ],
+)
 def test_fused_update_equals_autograd_update(overrides):
     """agent.fused=true computes what the autograd + torch.optim update computes.
 
@@ -190,7 +207,7 @@ def test_fused_update_equals_autograd_update(overrides):
     assert fused.fused and not plain.fused
     for i in range(30):
         b = random_batch(seed=i)
-        b["terminated"][: 5] = 1.0
+        b["terminated"][:5] = 1.0
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
     decays_all = plain.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
     for name, module in plain.modules().items():
@@ -211,12 +228,17 @@ def test_fused_update_equals_autograd_update(overrides):
             torch.testing.assert_close(moments[key], flat, atol=1e-7, rtol=1e-4)
 
 
-@pytest.mark.parametrize("scope, expect", [
-    ("all", lambda name: True),
-    ("weights", lambda name: name.endswith("weight") and not _is_bn(name)),
-    ("hidden_weights", lambda name: name.endswith("weight") and not _is_bn(name)
-     and not name.startswith("joint_net.2")),
-])
+@pytest.mark.parametrize(
+    "scope, expect",
+    [
+        ("all", lambda name: True),
+        ("weights", lambda name: name.endswith("weight") and not _is_bn(name)),
+        (
+            "hidden_weights",
+            lambda name: name.endswith("weight") and not _is_bn(name) and not name.startswith("joint_net.2"),
+        ),
+    ],
+)
 def test_decay_scope_shrinks_exactly_the_chosen_parameters(scope, expect):
     """One update whose TD error is exactly zero: the critic's loss gives no gradient, so
     only the L2 decay moves a critic parameter, and it moves the chosen ones toward zero."""
@@ -279,7 +301,8 @@ def test_no_target_networks_bootstraps_from_online_nets():
     y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     with torch.no_grad():
         expect = b["reward"] + 0.99 * (1 - b["terminated"]) * agent.critic(
-            b["next_obs"], agent.actor(b["next_obs"]))
+            b["next_obs"], agent.actor(b["next_obs"])
+        )
     torch.testing.assert_close(y, expect)
     agent.update(b)  # runs without any soft update
 
@@ -299,7 +322,8 @@ def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(fused):
     agent.update(b)
     with torch.no_grad():
         y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref_critic_t(
-            b["next_obs"], ref_actor_t(b["next_obs"]))
+            b["next_obs"], ref_actor_t(b["next_obs"])
+        )
     loss = ((ref(b["obs"], b["action"]) - y) ** 2).mean()
     grads = torch.autograd.grad(loss, list(ref.parameters()))
     for (name, p), g in zip(agent.critic.named_parameters(), grads, strict=True):
@@ -308,8 +332,7 @@ def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(fused):
 
 @pytest.mark.parametrize(
     "variant,has_bn,has_targets",
-    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True),
-     ("target_bn", True, True)],
+    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True), ("target_bn", True, True)],
 )
 def test_each_variant_builds_a_different_agent(variant, has_bn, has_targets):
     agent = agent_for(f"variant={variant}")

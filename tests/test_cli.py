@@ -34,8 +34,13 @@ def test_unknown_command(tmp_path):
 
 def test_train_writes_a_complete_run_dir_and_eval_reads_it(tiny_run, tmp_path):
     run_dir = tiny_run()
-    for name in (".hydra/config.yaml", ".hydra/overrides.yaml", "metrics.csv",
-                 "checkpoints/last.pt", "checkpoints/best.pt"):
+    for name in (
+        ".hydra/config.yaml",
+        ".hydra/overrides.yaml",
+        "metrics.csv",
+        "checkpoints/last.pt",
+        "checkpoints/best.pt",
+    ):
         assert (run_dir / name).is_file(), name
     assert any((run_dir / "tb").iterdir())  # TensorBoard events
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
@@ -49,8 +54,16 @@ def test_train_writes_a_complete_run_dir_and_eval_reads_it(tiny_run, tmp_path):
     assert ckpt["config"]["agent"]["tau"] == 0.001
 
     out = tmp_path / "ev"
-    proc = run_ddpg(["eval", f"checkpoint={run_dir}/checkpoints/last.pt", "episodes=2",
-                     "video=true", f"hydra.run.dir={out}"], tmp_path)
+    proc = run_ddpg(
+        [
+            "eval",
+            f"checkpoint={run_dir}/checkpoints/last.pt",
+            "episodes=2",
+            "video=true",
+            f"hydra.run.dir={out}",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads((out / "eval.json").read_text())
     assert result["episodes"] == 2 and len(result["returns"]) == 2
@@ -64,8 +77,16 @@ def test_eval_override_changes_env_seed(tiny_run, tmp_path):
     results = []
     for seed in (1, 1, 2):
         out = tmp_path / f"ev{len(results)}"
-        proc = run_ddpg(["eval", f"checkpoint={ckpt}", "episodes=1", f"env.seed={seed}",
-                         f"hydra.run.dir={out}", ], tmp_path)
+        proc = run_ddpg(
+            [
+                "eval",
+                f"checkpoint={ckpt}",
+                "episodes=1",
+                f"env.seed={seed}",
+                f"hydra.run.dir={out}",
+            ],
+            tmp_path,
+        )
         assert proc.returncode == 0, proc.stderr[-2000:]
         results.append(json.loads((out / "eval.json").read_text())["mean"])
     assert results[0] == results[1] != results[2]
@@ -73,25 +94,47 @@ def test_eval_override_changes_env_seed(tiny_run, tmp_path):
 
 def test_dm_control_train_run(tmp_path):
     run_dir = tmp_path / "dmc"
-    proc = run_ddpg(["train", "env=cartpole_swingup", "train.steps=1000", "agent.warmup_steps=200",
-                     "eval.every=1000", "eval.episodes=1", "logger.tensorboard=false",
-                     f"hydra.run.dir={run_dir}"], tmp_path)
+    proc = run_ddpg(
+        [
+            "train",
+            "env=cartpole_swingup",
+            "train.steps=1000",
+            "agent.warmup_steps=200",
+            "eval.every=1000",
+            "eval.episodes=1",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     assert [(r["step"], r["kind"], r["length"]) for r in rows] == [
-        ("1000", "train", "1000"), ("1000", "eval", "1")]
+        ("1000", "train", "1000"),
+        ("1000", "eval", "1"),
+    ]
     assert "frames/s" in proc.stderr  # the end-of-run table
 
 
 def test_action_repeat_counts_frames_in_the_run(tmp_path):
     run_dir = tmp_path / "ar"
-    proc = run_ddpg(["train", "env=cartpole_balance", "env.action_repeat=4", "train.steps=1000",
-                     "agent.warmup_steps=200", "eval.every=500", "eval.episodes=1",
-                     "logger.tensorboard=false", f"hydra.run.dir={run_dir}"], tmp_path)
+    proc = run_ddpg(
+        [
+            "train",
+            "env=cartpole_balance",
+            "env.action_repeat=4",
+            "train.steps=1000",
+            "agent.warmup_steps=200",
+            "eval.every=500",
+            "eval.episodes=1",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    assert [(r["step"], r["kind"]) for r in rows] == [
-        ("500", "eval"), ("1000", "train"), ("1000", "eval")]
+    assert [(r["step"], r["kind"]) for r in rows] == [("500", "eval"), ("1000", "train"), ("1000", "eval")]
 
 
 def test_hydra_flags_keep_working(tmp_path):
@@ -106,8 +149,19 @@ def test_hydra_flags_keep_working(tmp_path):
 
 def test_multirun_sweeps(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run_ddpg(["train", "-m", "env=pendulum", *TINY, "train.steps=200",
-                     "logger.tensorboard=false", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path)
+    proc = run_ddpg(
+        [
+            "train",
+            "-m",
+            "env=pendulum",
+            *TINY,
+            "train.steps=200",
+            "logger.tensorboard=false",
+            "seed=0,1",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     jobs = sorted(p for p in sweep.iterdir() if (p / "metrics.csv").is_file())
     assert [p.name.rsplit(",", 1)[-1] for p in jobs] == ["seed=0", "seed=1"]
@@ -117,11 +171,25 @@ def test_multirun_sweeps(tmp_path):
 
 def test_a_sweep_whose_jobs_fail_runs_every_job_then_exits_1(tmp_path):
     sweep = tmp_path / "sweep"
-    proc = run_ddpg(["train", "-m", "env=pendulum", *TINY, "logger.tensorboard=false",
-                     "seed=0,1,2", "agent.tau=0.01,2", f"hydra.sweep.dir={sweep}"], tmp_path)
+    proc = run_ddpg(
+        [
+            "train",
+            "-m",
+            "env=pendulum",
+            *TINY,
+            "logger.tensorboard=false",
+            "seed=0,1,2",
+            "agent.tau=0.01,2",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
-    statuses = {p.name: json.loads((p / "status.json").read_text())["status"]
-                for p in sweep.iterdir() if (p / "status.json").is_file()}
+    statuses = {
+        p.name: json.loads((p / "status.json").read_text())["status"]
+        for p in sweep.iterdir()
+        if (p / "status.json").is_file()
+    }
     assert len(statuses) == 6  # every job ran
     assert sorted(statuses.values()) == ["done"] * 3 + ["failed"] * 3
     summary = proc.stderr.strip().splitlines()[-1]
@@ -197,6 +265,7 @@ def test_eval_user_errors(tiny_run, tmp_path):
     line = one_error_line(run_ddpg(["eval", f"checkpoint={junk}"], tmp_path))
     assert "junk.pt" in line
     ckpt = tiny_run() / "checkpoints" / "last.pt"  # Pendulum-v1: 3 obs, 1 action
-    line = one_error_line(run_ddpg(["eval", f"checkpoint={ckpt}", "env.suite=dm_control",
-                                    "env.id=cheetah-run"], tmp_path))
+    line = one_error_line(
+        run_ddpg(["eval", f"checkpoint={ckpt}", "env.suite=dm_control", "env.id=cheetah-run"], tmp_path)
+    )
     assert "checkpoint expects observations (3,)" in line and "(17,)" in line

@@ -38,9 +38,19 @@ def test_paper_defaults():
 
 def test_issue_env_presets_exist():
     wanted = {
-        "cartpole_swingup", "cartpole_balance", "pendulum_swingup", "reacher_easy", "cheetah_run",
-        "walker_walk", "hopper_stand", "finger_spin", "ball_in_cup_catch", "pendulum",
-        "inverted_pendulum", "half_cheetah", "gym",
+        "cartpole_swingup",
+        "cartpole_balance",
+        "pendulum_swingup",
+        "reacher_easy",
+        "cheetah_run",
+        "walker_walk",
+        "hopper_stand",
+        "finger_spin",
+        "ball_in_cup_catch",
+        "pendulum",
+        "inverted_pendulum",
+        "half_cheetah",
+        "gym",
     }
     assert wanted <= set(options("env"))
 
@@ -68,8 +78,7 @@ def test_every_group_option_composes(group):
 
 @pytest.mark.parametrize(
     "variant,batch_norm,targets",
-    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True),
-     ("target_bn", True, True)],
+    [("dpg", False, False), ("dpg_bn", True, False), ("target", False, True), ("target_bn", True, True)],
 )
 def test_variants_only_set_other_groups_keys(variant, batch_norm, targets):
     cfg = compose([f"variant={variant}"])
@@ -92,11 +101,14 @@ def test_unknown_key_fails_at_compose():
         compose(["agent.taux=0.1"])
 
 
-@pytest.mark.parametrize("override, message", [
-    ("+agent.no_such_key=3", "unknown config key 'agent.no_such_key'"),
-    ("+agent.critic_lr2=3", "did you mean critic_lr?"),
-    ("+no_such_group_key=1", "unknown config key 'no_such_group_key'"),
-])
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("+agent.no_such_key=3", "unknown config key 'agent.no_such_key'"),
+        ("+agent.critic_lr2=3", "did you mean critic_lr?"),
+        ("+no_such_group_key=1", "unknown config key 'no_such_group_key'"),
+    ],
+)
 def test_a_key_added_with_plus_that_the_schema_lacks_is_refused(override, message):
     from ddpg_cli.errors import UserError
     from ddpg_cli.runtime import validate_train

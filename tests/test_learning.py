@@ -12,9 +12,21 @@ from tests.conftest import run_ddpg
 @pytest.mark.slow
 def test_paper_preset_learns_pendulum(tmp_path):
     run_dir = tmp_path / "pendulum"
-    proc = run_ddpg(["train", "env=pendulum", "seed=0", "train.steps=20000", "eval.every=2000",
-                     "eval.episodes=5", "logger.progress=false", "logger.tensorboard=false",
-                     f"hydra.run.dir={run_dir}"], tmp_path, timeout=900)
+    proc = run_ddpg(
+        [
+            "train",
+            "env=pendulum",
+            "seed=0",
+            "train.steps=20000",
+            "eval.every=2000",
+            "eval.episodes=5",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        tmp_path,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
@@ -31,10 +43,22 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
     against ~75 for a policy that has not learned to swing (and the paper preset, which
     is still there at 50k)."""
     run_dir = tmp_path / "tuned"
-    proc = run_ddpg(["train", "preset=tuned", "env=cartpole_swingup", "seed=0",
-                     "train.steps=30000", "eval.every=10000", "eval.episodes=5",
-                     "logger.progress=false", "logger.tensorboard=false",
-                     f"hydra.run.dir={run_dir}"], tmp_path, timeout=900)
+    proc = run_ddpg(
+        [
+            "train",
+            "preset=tuned",
+            "env=cartpole_swingup",
+            "seed=0",
+            "train.steps=30000",
+            "eval.every=10000",
+            "eval.episodes=5",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        tmp_path,
+        timeout=900,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]

@@ -79,8 +79,9 @@ def test_frame_replay_rebuilds_the_env_stacks_across_episodes_and_wrap_around():
 
 def test_memory_check_says_what_fits():
     with pytest.raises(UserError, match=r"needs 11\.5 GiB .* buffer.capacity=\d+ would fit"):
-        check_fits(FrameReplayBuffer.bytes_needed(1_000_000, (9, 64, 64), 1, 3), 1_000_000,
-                   available=4 * 2**30)
+        check_fits(
+            FrameReplayBuffer.bytes_needed(1_000_000, (9, 64, 64), 1, 3), 1_000_000, available=4 * 2**30
+        )
     check_fits(10**6, 1000, available=4 * 2**30)  # fits: no error
 
 
@@ -101,10 +102,22 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
 
 def test_pixels_train_run(tmp_path):
     run_dir = tmp_path / "px"
-    proc = run_ddpg(["train", "env=cartpole_swingup", "variant=pixels", "train.steps=600",
-                     "agent.warmup_steps=150", "eval.every=600", "eval.episodes=1",
-                     "buffer.capacity=2000", "logger.tensorboard=false",
-                     f"hydra.run.dir={run_dir}"], tmp_path, env={"MUJOCO_GL": "egl"})
+    proc = run_ddpg(
+        [
+            "train",
+            "env=cartpole_swingup",
+            "variant=pixels",
+            "train.steps=600",
+            "agent.warmup_steps=150",
+            "eval.every=600",
+            "eval.episodes=1",
+            "buffer.capacity=2000",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={run_dir}",
+        ],
+        tmp_path,
+        env={"MUJOCO_GL": "egl"},
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     assert [(r["step"], r["kind"]) for r in rows] == [("600", "eval")]  # 200 steps x 3 frames

@@ -21,17 +21,43 @@ def sweep(tmp_path_factory):
     """variant=target,target_bn x seed=0,1 on cartpole_balance, plus one run killed with -9."""
     tmp = tmp_path_factory.mktemp("plot")
     root = tmp / "sweep"
-    proc = run_ddpg(["train", "-m", "env=cartpole_balance", *TINY, "logger.tensorboard=false",
-                     "variant=target,target_bn", "seed=0,1", f"hydra.sweep.dir={root}"], tmp,
-                    timeout=600)
+    proc = run_ddpg(
+        [
+            "train",
+            "-m",
+            "env=cartpole_balance",
+            *TINY,
+            "logger.tensorboard=false",
+            "variant=target,target_bn",
+            "seed=0,1",
+            f"hydra.sweep.dir={root}",
+        ],
+        tmp,
+        timeout=600,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     crashed = root / "crashed"
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
     child = subprocess.Popen(
-        [*DDPG, "train", "env=cartpole_balance", "variant=target", "seed=2", "train.steps=100000",
-         "agent.warmup_steps=100", "eval.every=200", "eval.episodes=1", "logger.progress=false",
-         "logger.tensorboard=false", f"hydra.run.dir={crashed}"],
-        cwd=tmp, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        [
+            *DDPG,
+            "train",
+            "env=cartpole_balance",
+            "variant=target",
+            "seed=2",
+            "train.steps=100000",
+            "agent.warmup_steps=100",
+            "eval.every=200",
+            "eval.episodes=1",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+            f"hydra.run.dir={crashed}",
+        ],
+        cwd=tmp,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.time() + 120
     while time.time() < deadline:
         metrics = crashed / "metrics.csv"
@@ -63,7 +89,7 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     png = sweep / "plot.png"
     assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
     randoms = json.loads((sweep / "random_returns.json").read_text())
-    (key, rand), = randoms.items()
+    ((key, rand),) = randoms.items()
     assert key.startswith("dm_control:cartpole-balance") and 0 < rand < 1000
     rows = {r["group"]: r for r in csv.DictReader((sweep / "scores.csv").open())}
     assert set(rows) == {"target", "target_bn"}
@@ -75,8 +101,7 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
         assert int(row["runs"]) == len(dirs)
         assert float(row["final_mean"]) == pytest.approx(finals.mean(), rel=1e-5)
         assert float(row["final_best"]) == pytest.approx(finals.max(), rel=1e-5)
-        assert float(row["norm_mean"]) == pytest.approx(
-            (finals.mean() - rand) / (1000 - rand), rel=1e-5)
+        assert float(row["norm_mean"]) == pytest.approx((finals.mean() - rand) / (1000 - rand), rel=1e-5)
     assert rows["target"]["done"] == "2"
     md = (sweep / "scores.md").read_text()
     assert "| cartpole-balance | target | 1 crashed, 2 done |" in md
@@ -86,16 +111,15 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     for group, extra in (("target_bn", []), ("target", ["crashed"])):
         dirs = [p for p in sorted(sweep.iterdir()) if f"variant={group}" in p.name.split(",")]
         finals = [final_evals(d) for d in dirs + [sweep / e for e in extra]]
-        row, = [r for r in result["per_task"] if r["group"] == group]
+        (row,) = [r for r in result["per_task"] if r["group"] == group]
         assert row["iqm"] == pytest.approx(stats.iqm(np.array([finals]).T))
         assert row["low"] <= row["iqm"] <= row["high"]
-    pair, = result["improvement"]  # the paper's pair present here: target_bn against target
+    (pair,) = result["improvement"]  # the paper's pair present here: target_bn against target
     assert (pair["a"], pair["b"]) == ("target_bn", "target") and 0 <= pair["p"] <= 1
     assert "## Probability of improvement" in (sweep / "stats.md").read_text()
     # a second plot reuses the cached random returns
     mtime = (sweep / "random_returns.json").stat().st_mtime
-    assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"],
-                    tmp_path).returncode == 0
+    assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"], tmp_path).returncode == 0
     assert (sweep / "random_returns.json").stat().st_mtime == mtime
 
 

@@ -33,7 +33,7 @@ def test_sum_tree_prefix_sums_match_brute_force(capacity):
             leaves = np.zeros(tree.leaves)
             leaves[:capacity] = p
             sums = leaves.reshape(-1, width).sum(axis=1) if width > 1 else leaves
-            nodes = tree.tree[tree.leaves // width: 2 * tree.leaves // width]
+            nodes = tree.tree[tree.leaves // width : 2 * tree.leaves // width]
             np.testing.assert_allclose(nodes, sums, rtol=1e-12, atol=1e-12)
         # find(prefix) is the slot whose cumulative interval holds prefix
         if p.sum() > 0:
@@ -109,10 +109,10 @@ def hand_n_step(episode, n: int, gamma: float):
     terminated = episode[-1][4]
     for t in range(T):
         m = min(n, T - t)  # steps left in the episode from t
-        ret = sum(gamma ** k * episode[t + k][2] for k in range(m))
+        ret = sum(gamma**k * episode[t + k][2] for k in range(m))
         last = episode[t + m - 1]
         term = terminated and t + m == T
-        out.append((episode[t][0], episode[t][1], ret, last[3], term, gamma ** m))
+        out.append((episode[t][0], episode[t][1], ret, last[3], term, gamma**m))
     return out
 
 
@@ -127,8 +127,7 @@ def test_n_step_returns_over_a_real_episode(ending):
         episode = rollout(env, 0, 1000)
         assert episode[-1][5] and not episode[-1][4] and len(episode) == 200
     n, gamma = 3, 0.9
-    buf = ReplayBuffer(1000, env.observation_space.shape, env.action_space.shape[0], 0,
-                       gamma=gamma, n_step=n)
+    buf = ReplayBuffer(1000, env.observation_space.shape, env.action_space.shape[0], 0, gamma=gamma, n_step=n)
     for obs, action, r, nxt, term, trunc in episode:
         buf.add(obs, action, r, nxt, term, term or trunc)
     expect = hand_n_step(episode, n, gamma)
@@ -151,11 +150,11 @@ def test_n_step_target_uses_gamma_to_the_n():
 
     agent = agent_for("agent.fused=false")
     b = random_batch()
-    b["discount"] = torch.full((64,), 0.99 ** 3)
+    b["discount"] = torch.full((64,), 0.99**3)
     y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"], b["discount"])
     with torch.no_grad():
         next_q = agent.critic_target(b["next_obs"], agent.actor_target(b["next_obs"]))
-    torch.testing.assert_close(y, b["reward"] + 0.99 ** 3 * (1 - b["terminated"]) * next_q)
+    torch.testing.assert_close(y, b["reward"] + 0.99**3 * (1 - b["terminated"]) * next_q)
 
 
 def test_n_step_of_one_is_the_one_step_transition():
@@ -178,8 +177,9 @@ def test_fused_update_with_weights_and_discounts_equals_autograd():
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
         torch.testing.assert_close(fused.td_error, plain.td_error, atol=2e-6, rtol=1e-5)
     skip = cancelled_by_batch_norm(plain.critic)  # zero exact gradient, no decay: see there
-    for (k, p), (_, q) in zip(fused.critic.state_dict().items(),
-                              plain.critic.state_dict().items(), strict=True):
+    for (k, p), (_, q) in zip(
+        fused.critic.state_dict().items(), plain.critic.state_dict().items(), strict=True
+    ):
         if k not in skip:
             torch.testing.assert_close(p, q, atol=2e-6, rtol=0, msg=k)
 
@@ -255,8 +255,11 @@ def test_prioritized_n_step_run_resumes_to_the_same_curve(tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_dir = tmp_path / "cut"
     child = start([*args, f"hydra.run.dir={run_dir}"], tmp_path)
-    assert wait_for(lambda: (run_dir / "metrics.csv").exists()
-                    and len((run_dir / "metrics.csv").read_text().splitlines()) > 5)
+    assert wait_for(
+        lambda: (
+            (run_dir / "metrics.csv").exists() and len((run_dir / "metrics.csv").read_text().splitlines()) > 5
+        )
+    )
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=120)
     assert child.returncode == 0 and "stopped by SIGTERM" in err, err[-3000:]
@@ -266,11 +269,12 @@ def test_prioritized_n_step_run_resumes_to_the_same_curve(tmp_path):
 
 
 def test_bad_buffer_values_are_one_line_errors(tmp_path):
-    for override, key in (("buffer.n_step=0", "buffer.n_step"),
-                          ("buffer.beta0=1.5", "buffer.beta0"),
-                          ("buffer.kind=ranked", "buffer.kind")):
-        proc = run_ddpg(["train", "env=pendulum", override, f"hydra.run.dir={tmp_path}/x"],
-                        tmp_path)
+    for override, key in (
+        ("buffer.n_step=0", "buffer.n_step"),
+        ("buffer.beta0=1.5", "buffer.beta0"),
+        ("buffer.kind=ranked", "buffer.kind"),
+    ):
+        proc = run_ddpg(["train", "env=pendulum", override, f"hydra.run.dir={tmp_path}/x"], tmp_path)
         assert proc.returncode == 2 and key in proc.stderr, proc.stderr[-2000:]
 
 
@@ -308,6 +312,8 @@ def test_device_replay_samples_the_stored_rows_uniformly():
 
 
 def test_cudagraphs_without_a_gpu_is_a_one_line_error(tmp_path):
-    proc = run_ddpg(["train", "env=pendulum", "agent.cudagraphs=true", "device=cpu",
-                     f"hydra.run.dir={tmp_path}/x"], tmp_path)
+    proc = run_ddpg(
+        ["train", "env=pendulum", "agent.cudagraphs=true", "device=cpu", f"hydra.run.dir={tmp_path}/x"],
+        tmp_path,
+    )
     assert proc.returncode == 2 and "agent.cudagraphs=true needs device=cuda" in proc.stderr

@@ -41,12 +41,12 @@ def reference(tmp_path_factory) -> Path:
 
 
 def test_same_seed_same_curve_bit_for_bit(reference, tmp_path):
-    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp_path}/again"],
-                    tmp_path)
+    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp_path}/again"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert curve(tmp_path / "again") == curve(reference)
-    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", "seed=1",
-                     f"hydra.run.dir={tmp_path}/other"], tmp_path)
+    proc = run_ddpg(
+        ["train", *SMALL, f"train.steps={STEPS}", "seed=1", f"hydra.run.dir={tmp_path}/other"], tmp_path
+    )
     assert curve(tmp_path / "other") != curve(reference)
 
 
@@ -105,8 +105,11 @@ def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
 
 def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
     run_dir = tmp_path / "twice"
-    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path,
-                  {"DDPG_SAVE_DELAY_S": "1.5"})
+    child = start(
+        ["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"],
+        tmp_path,
+        {"DDPG_SAVE_DELAY_S": "1.5"},
+    )
     ckpts = run_dir / "checkpoints"
     assert wait_for(lambda: (ckpts / "last.pt").exists(), every=0.01)
     assert wait_for(lambda: not any(ckpts.glob(".*.tmp")), every=0.01)
@@ -121,8 +124,17 @@ def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
 
 
 def test_divergence_stops_with_a_clear_error(tmp_path):
-    proc = run_ddpg(["train", *SMALL, "train.steps=1000", "agent.critic_lr=1e15",
-                     "agent.actor_lr=1e15", f"hydra.run.dir={tmp_path}/nan"], tmp_path)
+    proc = run_ddpg(
+        [
+            "train",
+            *SMALL,
+            "train.steps=1000",
+            "agent.critic_lr=1e15",
+            "agent.actor_lr=1e15",
+            f"hydra.run.dir={tmp_path}/nan",
+        ],
+        tmp_path,
+    )
     assert proc.returncode == 3 and "Traceback" not in proc.stderr
     assert "ddpg: error: training diverged at frame" in proc.stderr
     assert json.loads((tmp_path / "nan" / "status.json").read_text())["status"] == "failed"
@@ -148,10 +160,23 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 
     env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO)}
-    proc = subprocess.run([*DDPG, "train", *SMALL, "network.hidden_sizes=[16,16]",
-                           "train.steps=20000", "eval.every=100000", f"hydra.run.dir={run_dir}"],
-                          cwd=tmp_path, env=env,
-                          capture_output=True, text=True, preexec_fn=small_files, timeout=300)
+    proc = subprocess.run(
+        [
+            *DDPG,
+            "train",
+            *SMALL,
+            "network.hidden_sizes=[16,16]",
+            "train.steps=20000",
+            "eval.every=100000",
+            f"hydra.run.dir={run_dir}",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        preexec_fn=small_files,
+        timeout=300,
+    )
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert "Traceback" not in proc.stderr
     line = [ln for ln in proc.stderr.splitlines() if ln.startswith("ddpg: error:")]
@@ -160,8 +185,7 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(tmp_path):
     data = checkpoint.load(run_dir / "checkpoints" / "last.pt")
     assert 0 < data["step"] < 20000
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))
-    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={data['step'] + 400}"],
-                    tmp_path)
+    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={data['step'] + 400}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 

@@ -46,9 +46,10 @@ def _critic_adam(critic: nn.Module, lr: float, weight_decay: float, scope: str):
         return _adam(critic.parameters(), lr, weight_decay)
     flags = decayed(critic, scope)
     params = list(critic.parameters())
-    groups = [{"params": [p for p, f in zip(params, flags, strict=True) if f]},
-              {"params": [p for p, f in zip(params, flags, strict=True) if not f],
-               "weight_decay": 0.0}]
+    groups = [
+        {"params": [p for p, f in zip(params, flags, strict=True) if f]},
+        {"params": [p for p, f in zip(params, flags, strict=True) if not f], "weight_decay": 0.0},
+    ]
     return _adam(groups, lr, weight_decay)
 
 
@@ -60,8 +61,9 @@ def _frozen_copy(module: nn.Module) -> nn.Module:
 
 
 class DDPG:
-    def __init__(self, agent_cfg, net_cfg, obs_shape: tuple[int, ...], act_dim: int,
-                 device: torch.device) -> None:
+    def __init__(
+        self, agent_cfg, net_cfg, obs_shape: tuple[int, ...], act_dim: int, device: torch.device
+    ) -> None:
         self.cfg = agent_cfg
         self.device = device
         self.gamma = float(agent_cfg.gamma)
@@ -75,16 +77,16 @@ class DDPG:
         if self.target_networks:
             self.actor_target = _frozen_copy(self.actor)
             self.critic_target = _frozen_copy(self.critic)
-            self._online_params: list[torch.Tensor] = [*self.actor.parameters(),
-                                                       *self.critic.parameters()]
-            self._target_params: list[torch.Tensor] = [*self.actor_target.parameters(),
-                                                       *self.critic_target.parameters()]
+            self._online_params: list[torch.Tensor] = [*self.actor.parameters(), *self.critic.parameters()]
+            self._target_params: list[torch.Tensor] = [
+                *self.actor_target.parameters(),
+                *self.critic_target.parameters(),
+            ]
         self.act_dim = act_dim
         # agent.fused: the hand-written update (MLP networks); otherwise autograd, compiled
         # with torch.compile on request
         self.compiled = bool(agent_cfg.get("compile", False))
-        self.fused = (bool(agent_cfg.get("fused", True)) and net_cfg.kind == "mlp"
-                      and not self.compiled)
+        self.fused = bool(agent_cfg.get("fused", True)) and net_cfg.kind == "mlp" and not self.compiled
         # torch.optim.Adam, or the fused update's own Adam with the same state_dict keys
         self.actor_opt: Any
         self.critic_opt: Any
@@ -93,11 +95,11 @@ class DDPG:
             self.actor_opt, self.critic_opt = self._fused.actor_opt, self._fused.critic_opt
         else:
             self.actor_opt = _adam(self.actor.parameters(), agent_cfg.actor_lr)
-            self.critic_opt = _critic_adam(self.critic, agent_cfg.critic_lr,
-                                           agent_cfg.critic_weight_decay, self.decay_scope)
+            self.critic_opt = _critic_adam(
+                self.critic, agent_cfg.critic_lr, agent_cfg.critic_weight_decay, self.decay_scope
+            )
             self._stats = torch.zeros(len(STATS), device=device)
-            self._autograd = (torch.compile(self.autograd_update) if self.compiled
-                              else self.autograd_update)
+            self._autograd = torch.compile(self.autograd_update) if self.compiled else self.autograd_update
 
     # ---- acting -------------------------------------------------------------------------
     @torch.no_grad()
@@ -139,11 +141,19 @@ class DDPG:
         obs = self._prep(batch["obs"])
         next_obs = self._prep(batch["next_obs"])
         update = self._fused if self.fused else self._autograd
-        return update(obs, batch["action"], batch["reward"], next_obs, batch["terminated"],
-                      batch.get("discount"), batch.get("weights"))
+        return update(
+            obs,
+            batch["action"],
+            batch["reward"],
+            next_obs,
+            batch["terminated"],
+            batch.get("discount"),
+            batch.get("weights"),
+        )
 
-    def autograd_update(self, obs, action, reward, next_obs, terminated, discount=None,
-                        weights=None) -> torch.Tensor:
+    def autograd_update(
+        self, obs, action, reward, next_obs, terminated, discount=None, weights=None
+    ) -> torch.Tensor:
         """The plain update: autograd and torch.optim (the reference the fused one matches).
         `weights`: importance weights of a prioritized batch, on each squared TD error."""
         y = self.bellman_target(reward, next_obs, terminated, discount)
@@ -183,8 +193,9 @@ class DDPG:
 
     def state_dict(self) -> dict:
         # clones: with agent.fused the parameters are views of one flat tensor
-        state = {name: {k: v.clone() for k, v in m.state_dict().items()}
-                 for name, m in self.modules().items()}
+        state = {
+            name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in self.modules().items()
+        }
         state["actor_opt"] = self.actor_opt.state_dict()
         state["critic_opt"] = self.critic_opt.state_dict()
         return state

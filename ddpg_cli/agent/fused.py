@@ -35,8 +35,18 @@ class Layer:
     """One step of a plan, holding its module's tensors (module attribute lookups are slow).
     Built after the parameters moved into their flat tensor, so it holds the views."""
 
-    __slots__ = ("kind", "weight", "bias", "weight_grad", "bias_grad", "running_mean",
-                 "running_var", "num_batches_tracked", "momentum", "eps")
+    __slots__ = (
+        "kind",
+        "weight",
+        "bias",
+        "weight_grad",
+        "bias_grad",
+        "running_mean",
+        "running_var",
+        "num_batches_tracked",
+        "momentum",
+        "eps",
+    )
     weight: torch.Tensor
     bias: torch.Tensor
     weight_grad: torch.Tensor
@@ -88,9 +98,9 @@ def flatten_(modules: list[nn.Module], with_grad: bool) -> tuple[torch.Tensor, t
     offset = 0
     for p in params:
         n = p.numel()
-        p.data = flat[offset:offset + n].view_as(p)
+        p.data = flat[offset : offset + n].view_as(p)
         if grad is not None:
-            p.grad = grad[offset:offset + n].view_as(p)
+            p.grad = grad[offset : offset + n].view_as(p)
         offset += n
     return flat, grad
 
@@ -104,8 +114,15 @@ def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> tor
             y = torch.addmm(layer.bias, x, layer.weight.t())
         elif kind == "bn":
             y, mean, invstd = aten.native_batch_norm(
-                x, layer.weight, layer.bias, layer.running_mean, layer.running_var, True,
-                layer.momentum, layer.eps)
+                x,
+                layer.weight,
+                layer.bias,
+                layer.running_mean,
+                layer.running_var,
+                True,
+                layer.momentum,
+                layer.eps,
+            )
             layer.num_batches_tracked.add_(1)
             if tape is not None:
                 tape.append((mean, invstd))
@@ -126,8 +143,9 @@ def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
         if kind == "linear":
             x = torch.addmm(layer.bias, x, layer.weight.t())
         elif kind == "bn":
-            x = aten.native_batch_norm(x, layer.weight, layer.bias, layer.running_mean,
-                                       layer.running_var, False, 0.0, layer.eps)[0]
+            x = aten.native_batch_norm(
+                x, layer.weight, layer.bias, layer.running_mean, layer.running_var, False, 0.0, layer.eps
+            )[0]
         elif kind == "relu":
             x = torch.relu_(x)
         else:
@@ -135,8 +153,9 @@ def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
     return x
 
 
-def backward(plan: list[Layer], tape: list, grad: torch.Tensor, input_cols: slice | None,
-             param_grads: bool = True) -> torch.Tensor | None:
+def backward(
+    plan: list[Layer], tape: list, grad: torch.Tensor, input_cols: slice | None, param_grads: bool = True
+) -> torch.Tensor | None:
     """Back-propagate `grad` through a forward pass recorded on `tape`. With `param_grads`,
     parameter gradients are written into the modules' `.grad` (overwritten: each parameter
     is used once per pass); without, they are not computed. Returns the gradient of the
@@ -156,8 +175,17 @@ def backward(plan: list[Layer], tape: list, grad: torch.Tensor, input_cols: slic
             mean, invstd = tape.pop()
             need_input = not (i == 0 and input_cols is None)
             gx, gw, gb = aten.native_batch_norm_backward(
-                grad, x, layer.weight, layer.running_mean, layer.running_var, mean, invstd,
-                True, layer.eps, [need_input, param_grads, param_grads])
+                grad,
+                x,
+                layer.weight,
+                layer.running_mean,
+                layer.running_var,
+                mean,
+                invstd,
+                True,
+                layer.eps,
+                [need_input, param_grads, param_grads],
+            )
             if param_grads:
                 layer.weight_grad.copy_(gw)
                 layer.bias_grad.copy_(gb)
@@ -174,9 +202,15 @@ def backward(plan: list[Layer], tape: list, grad: torch.Tensor, input_cols: slic
 class Adam:
     """Adam over one flat slice with the fused kernel torch.optim.Adam(fused=True) uses."""
 
-    def __init__(self, param: torch.Tensor, grad: torch.Tensor, lr: float,
-                 weight_decay: float | torch.Tensor = 0.0, betas=(0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+    def __init__(
+        self,
+        param: torch.Tensor,
+        grad: torch.Tensor,
+        lr: float,
+        weight_decay: float | torch.Tensor = 0.0,
+        betas=(0.9, 0.999),
+        eps: float = 1e-8,
+    ) -> None:
         """`weight_decay`: a float for every element, or a per-element tensor (the decay of
         each parameter, 0 where none applies) added to the gradient before the fused step,
         which is what the kernel does with a float."""
@@ -193,18 +227,34 @@ class Adam:
         if self.decay_vec is not None:
             self.grad.addcmul_(self.param, self.decay_vec)
         torch._fused_adam_(
-            [self.param], [self.grad], [self.exp_avg], [self.exp_avg_sq], [], [self.step_t],
-            lr=self.lr, beta1=self.betas[0], beta2=self.betas[1], weight_decay=self.weight_decay,
-            eps=self.eps, amsgrad=False, maximize=False)
+            [self.param],
+            [self.grad],
+            [self.exp_avg],
+            [self.exp_avg_sq],
+            [],
+            [self.step_t],
+            lr=self.lr,
+            beta1=self.betas[0],
+            beta2=self.betas[1],
+            weight_decay=self.weight_decay,
+            eps=self.eps,
+            amsgrad=False,
+            maximize=False,
+        )
 
     def state_dict(self) -> dict:
-        return {"step": self.step_t.clone(), "exp_avg": self.exp_avg.clone(),
-                "exp_avg_sq": self.exp_avg_sq.clone()}
+        return {
+            "step": self.step_t.clone(),
+            "exp_avg": self.exp_avg.clone(),
+            "exp_avg_sq": self.exp_avg_sq.clone(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         if "exp_avg" not in state:
-            raise ValueError("this checkpoint's optimiser state is torch.optim's "
-                             "(agent.fused=false); resume it with agent.fused=false")
+            raise ValueError(
+                "this checkpoint's optimiser state is torch.optim's "
+                "(agent.fused=false); resume it with agent.fused=false"
+            )
         self.step_t.copy_(state["step"])
         self.exp_avg.copy_(state["exp_avg"])
         self.exp_avg_sq.copy_(state["exp_avg_sq"])
@@ -229,12 +279,14 @@ class FusedUpdate:
         self.critic_state_plan = parse(critic.state_net)
         self.critic_joint_plan = parse(critic.joint_net)
         self.actor_opt = Adam(self.flat[:n_actor], self.grad[:n_actor], float(cfg.actor_lr))
-        self.critic_opt = Adam(self.flat[n_actor:], self.grad[n_actor:], float(cfg.critic_lr),
-                               self._critic_decay(critic, float(cfg.critic_weight_decay),
-                                                  agent.decay_scope))
+        self.critic_opt = Adam(
+            self.flat[n_actor:],
+            self.grad[n_actor:],
+            float(cfg.critic_lr),
+            self._critic_decay(critic, float(cfg.critic_weight_decay), agent.decay_scope),
+        )
         if agent.target_networks:
-            self.target_flat, _ = flatten_([agent.actor_target, agent.critic_target],
-                                           with_grad=False)
+            self.target_flat, _ = flatten_([agent.actor_target, agent.critic_target], with_grad=False)
             t_actor, t_critic = agent.actor_target, agent.critic_target
         else:
             t_actor, t_critic = actor, critic
@@ -249,8 +301,10 @@ class FusedUpdate:
         vector over the flat slice, `weight_decay` on the chosen parameters and 0 elsewhere."""
         if scope == "all" or weight_decay == 0:
             return weight_decay
-        parts = [torch.full((p.numel(),), weight_decay if f else 0.0, device=p.device)
-                 for p, f in zip(critic.parameters(), decayed(critic, scope), strict=True)]
+        parts = [
+            torch.full((p.numel(),), weight_decay if f else 0.0, device=p.device)
+            for p, f in zip(critic.parameters(), decayed(critic, scope), strict=True)
+        ]
         return torch.cat(parts)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
@@ -262,8 +316,9 @@ class FusedUpdate:
         h = forward(state_plan, obs, tape_state)
         return forward(joint_plan, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
 
-    def __call__(self, obs, action, reward, next_obs, terminated, discount=None,
-                 weights=None) -> torch.Tensor:
+    def __call__(
+        self, obs, action, reward, next_obs, terminated, discount=None, weights=None
+    ) -> torch.Tensor:
         batch = obs.shape[0]
         with torch.no_grad():
             # target: y = r + gamma^m (1 - d) Q'(s', mu'(s'))  (m = 1 without n-step)
@@ -298,8 +353,7 @@ class FusedUpdate:
             q_pi = self._q(self.critic_state_plan, self.critic_joint_plan, obs, a, None, tape_j)
             torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
             g = torch.full((batch, 1), -1.0 / batch, device=obs.device)
-            g_a = backward(self.critic_joint_plan, tape_j, g, slice(self.h_dim, None),
-                           param_grads=False)
+            g_a = backward(self.critic_joint_plan, tape_j, g, slice(self.h_dim, None), param_grads=False)
             assert g_a is not None
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()

@@ -43,7 +43,11 @@ def _hidden(n_in: int, n_out: int, batch_norm: bool) -> list[nn.Module]:
 
 class Actor(nn.Module):
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden_sizes: list[int], batch_norm: bool,
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden_sizes: list[int],
+        batch_norm: bool,
         final_init: float,
     ) -> None:
         super().__init__()
@@ -63,7 +67,11 @@ class Actor(nn.Module):
 
 class Critic(nn.Module):
     def __init__(
-        self, obs_dim: int, act_dim: int, hidden_sizes: list[int], batch_norm: bool,
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden_sizes: list[int],
+        batch_norm: bool,
         final_init: float,
     ) -> None:
         super().__init__()
@@ -137,8 +145,7 @@ class ConvCritic(nn.Module):
 
     def __init__(self, obs_shape, act_dim: int, net_cfg) -> None:
         super().__init__()
-        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers,
-                                   bool(net_cfg.batch_norm))
+        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bool(net_cfg.batch_norm))
         layers: list[nn.Module] = []
         n_in = self.encoder.out_dim + act_dim
         for n_out in net_cfg.hidden_sizes:
@@ -181,8 +188,10 @@ def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[n
     if net_cfg.kind != "mlp":
         raise ValueError(f"unknown network.kind '{net_cfg.kind}'")
     if len(obs_shape) != 1:
-        raise ValueError(f"network=mlp needs flat observations, got shape {obs_shape}; "
-                         "pixels need network=conv (variant=pixels sets it)")
+        raise ValueError(
+            f"network=mlp needs flat observations, got shape {obs_shape}; "
+            "pixels need network=conv (variant=pixels sets it)"
+        )
     obs_dim = int(obs_shape[0])
     sizes = list(net_cfg.hidden_sizes)
     args = (obs_dim, act_dim, sizes, bool(net_cfg.batch_norm), float(net_cfg.final_init))

@@ -35,9 +35,7 @@ class GaussianNoise(Noise):
 class OUNoise(Noise):
     """dx = theta (mu - x) dt + sigma sqrt(dt) dW, started at mu at each episode."""
 
-    def __init__(
-        self, act_dim: int, seed: int, theta: float, sigma: float, mu: float, dt: float
-    ) -> None:
+    def __init__(self, act_dim: int, seed: int, theta: float, sigma: float, mu: float, dt: float) -> None:
         super().__init__(act_dim, seed)
         self.theta, self.sigma, self.mu, self.dt = theta, sigma, mu, dt
         self.x = np.full(act_dim, mu)
@@ -61,9 +59,7 @@ class OUNoise(Noise):
 def make_noise(noise_cfg, act_dim: int, seed: int) -> Noise:
     kind = noise_cfg.kind
     if kind == "ou":
-        return OUNoise(
-            act_dim, seed, noise_cfg.theta, noise_cfg.sigma, noise_cfg.mu, noise_cfg.dt
-        )
+        return OUNoise(act_dim, seed, noise_cfg.theta, noise_cfg.sigma, noise_cfg.mu, noise_cfg.dt)
     if kind == "gaussian":
         return GaussianNoise(act_dim, seed, noise_cfg.sigma)
     if kind == "none":

@@ -74,7 +74,7 @@ class Prioritized:
         return self.beta0 + (1.0 - self.beta0) * min(max(progress, 0.0), 1.0)
 
     def added(self, slots) -> None:
-        self.tree.set(slots, self.max_priority ** self.alpha)
+        self.tree.set(slots, self.max_priority**self.alpha)
 
     def removed(self, slots) -> None:
         self.tree.set(slots, 0.0)
@@ -94,7 +94,7 @@ class Prioritized:
     def update(self, idx: np.ndarray, td_abs: np.ndarray) -> None:
         priority = np.abs(np.asarray(td_abs, dtype=np.float64)) + self.eps
         self.max_priority = max(self.max_priority, float(priority.max()))
-        self.tree.set(idx, priority ** self.alpha)
+        self.tree.set(idx, priority**self.alpha)
 
 
 class NStep:
@@ -125,21 +125,26 @@ class NStep:
         obs, action, _ = self.pending[0]
         ret = 0.0
         for k, (_, _, r) in enumerate(self.pending):
-            ret += self.gamma ** k * r
+            ret += self.gamma**k * r
         return obs, action, ret, next_obs, terminated, self.gamma ** len(self.pending)
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         if not self.pending:
             return {"nstep_len": np.array(0)}
         obs, action, reward = zip(*self.pending, strict=True)
-        return {"nstep_len": np.array(len(obs)), "nstep_obs": np.stack(obs),
-                "nstep_action": np.stack(action), "nstep_reward": np.array(reward)}
+        return {
+            "nstep_len": np.array(len(obs)),
+            "nstep_obs": np.stack(obs),
+            "nstep_action": np.stack(action),
+            "nstep_reward": np.array(reward),
+        }
 
     def load_state_arrays(self, arrays) -> None:
         self.pending.clear()
         for i in range(int(arrays["nstep_len"])):
-            self.pending.append((arrays["nstep_obs"][i], arrays["nstep_action"][i],
-                                 float(arrays["nstep_reward"][i])))
+            self.pending.append(
+                (arrays["nstep_obs"][i], arrays["nstep_action"][i], float(arrays["nstep_reward"][i]))
+            )
 
 
 class RingState:
@@ -177,8 +182,9 @@ class RingState:
 
     def load_state_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         if int(arrays["capacity"]) != self.capacity:
-            raise UserError(f"the saved replay buffer has capacity {int(arrays['capacity'])}, "
-                            f"this run {self.capacity}")
+            raise UserError(
+                f"the saved replay buffer has capacity {int(arrays['capacity'])}, this run {self.capacity}"
+            )
         for name, value in zip(self.META, arrays["meta"].tolist(), strict=True):
             setattr(self, name, type(getattr(self, name))(value))
         for name in self.ARRAYS:
@@ -222,8 +228,14 @@ class ReplayBuffer(RingState):
     ARRAYS = ("obs", "next_obs", "action", "reward", "terminated", "discount")
 
     def __init__(
-        self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
-        obs_dtype: np.dtype | type = np.float32, gamma: float = 0.99, n_step: int = 1,
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        act_dim: int,
+        seed: int,
+        obs_dtype: np.dtype | type = np.float32,
+        gamma: float = 0.99,
+        n_step: int = 1,
         prio: Prioritized | None = None,
     ) -> None:
         if capacity < 1:
@@ -232,9 +244,14 @@ class ReplayBuffer(RingState):
         self.packed = len(obs_shape) == 1 and np.dtype(obs_dtype) == np.float32
         if self.packed:  # one row: obs | next_obs | action | reward | terminated | discount
             d, e = int(obs_shape[0]), 2 * int(obs_shape[0]) + act_dim
-            self.columns: dict[str, slice | int] = {"obs": slice(0, d), "next_obs": slice(d, 2 * d),
-                            "action": slice(2 * d, e), "reward": e, "terminated": e + 1,
-                            "discount": e + 2}
+            self.columns: dict[str, slice | int] = {
+                "obs": slice(0, d),
+                "next_obs": slice(d, 2 * d),
+                "action": slice(2 * d, e),
+                "reward": e,
+                "terminated": e + 1,
+                "discount": e + 2,
+            }
             self.data = np.zeros((capacity, e + 3), dtype=np.float32)
             for name, cols in self.columns.items():
                 setattr(self, name, self.data[:, cols])
@@ -310,8 +327,7 @@ class ReplayBuffer(RingState):
     def sample_indices(self, batch_size: int) -> np.ndarray:
         return self.rng.integers(0, self.size, size=batch_size)
 
-    def sample(self, batch_size: int, device: torch.device,
-               progress: float = 0.0) -> dict[str, torch.Tensor]:
+    def sample(self, batch_size: int, device: torch.device, progress: float = 0.0) -> dict[str, torch.Tensor]:
         """A batch; prioritized adds "weights" (`progress` in [0, 1] anneals beta)."""
         idx, weights = self._sample_slots(batch_size, progress)
         if self.packed:
@@ -320,8 +336,7 @@ class ReplayBuffer(RingState):
             if weights is not None:
                 batch["weights"] = torch.from_numpy(weights).to(device, non_blocking=True)
             return batch
-        return self._tensors({name: getattr(self, name)[idx] for name in self.ARRAYS},
-                             weights, device)
+        return self._tensors({name: getattr(self, name)[idx] for name in self.ARRAYS}, weights, device)
 
 
 class FrameReplayBuffer(RingState):
@@ -338,8 +353,15 @@ class FrameReplayBuffer(RingState):
     ARRAYS = ("frames", "action", "reward", "terminated", "back", "valid")
     META = ("pos", "size", "_in_episode")
 
-    def __init__(self, capacity: int, obs_shape: tuple[int, ...], act_dim: int, seed: int,
-                 frame_stack: int, prio: Prioritized | None = None) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        act_dim: int,
+        seed: int,
+        frame_stack: int,
+        prio: Prioritized | None = None,
+    ) -> None:
         if capacity < frame_stack + 2:
             raise ValueError(f"buffer.capacity must be >= {frame_stack + 2} with pixels")
         channels, h, w = obs_shape
@@ -371,13 +393,13 @@ class FrameReplayBuffer(RingState):
         if not self._in_episode:
             self.back[i] = 0
             self._in_episode = True
-        self.frames[i] = obs[-self.c:]
+        self.frames[i] = obs[-self.c :]
         self.action[i] = action
         self.reward[i] = reward
         self.terminated[i] = terminated
         self.valid[i] = True
         j = (i + 1) % cap
-        self.frames[j] = next_obs[-self.c:]
+        self.frames[j] = next_obs[-self.c :]
         self.back[j] = self.back[i] + 1
         # slot j now holds a frame, not a transition; older slots that read frame i or j
         # as part of their history are stale
@@ -406,8 +428,7 @@ class FrameReplayBuffer(RingState):
             bad = ~self.valid[idx]
         return idx
 
-    def sample(self, batch_size: int, device: torch.device,
-               progress: float = 0.0) -> dict[str, torch.Tensor]:
+    def sample(self, batch_size: int, device: torch.device, progress: float = 0.0) -> dict[str, torch.Tensor]:
         idx, weights = self._sample_slots(batch_size, progress)
         nxt = (idx + 1) % self.capacity
         batch = {
@@ -448,8 +469,15 @@ def check_fits(needed: int, capacity: int, available: int | None = None) -> None
     )
 
 
-def make_buffer(buffer_cfg, obs_shape, act_dim: int, seed: int, obs_dtype=np.float32,
-                frame_stack: int | None = None, gamma: float = 0.99):
+def make_buffer(
+    buffer_cfg,
+    obs_shape,
+    act_dim: int,
+    seed: int,
+    obs_dtype=np.float32,
+    frame_stack: int | None = None,
+    gamma: float = 0.99,
+):
     """The replay buffer of `buffer_cfg`; with `frame_stack` (pixels) one that stores each
     frame once."""
     kind = buffer_cfg.kind
@@ -459,14 +487,12 @@ def make_buffer(buffer_cfg, obs_shape, act_dim: int, seed: int, obs_dtype=np.flo
     n_step = int(buffer_cfg.get("n_step", 1))
     prio = None
     if kind == "prioritized":
-        prio = Prioritized(capacity, float(buffer_cfg.alpha), float(buffer_cfg.beta0),
-                           float(buffer_cfg.eps))
+        prio = Prioritized(capacity, float(buffer_cfg.alpha), float(buffer_cfg.beta0), float(buffer_cfg.eps))
         check_fits(prio.tree.tree.nbytes, capacity)
     if frame_stack:
         if n_step > 1:
             raise UserError("buffer.n_step > 1 is not supported with pixels (variant=pixels)")
-        check_fits(FrameReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, frame_stack),
-                   capacity)
+        check_fits(FrameReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, frame_stack), capacity)
         return FrameReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, frame_stack, prio)
     check_fits(ReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, obs_dtype), capacity)
     return ReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, obs_dtype, gamma, n_step, prio)

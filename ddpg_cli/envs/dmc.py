@@ -63,9 +63,7 @@ class DMCEnv(Env):
         self._high = spec.maximum.astype(np.float64)
         self.action_space = spaces.Box(-1.0, 1.0, shape=spec.shape, dtype=np.float32)
         if pixels:
-            self.observation_space = spaces.Box(
-                0, 255, shape=(image_size, image_size, 3), dtype=np.uint8
-            )
+            self.observation_space = spaces.Box(0, 255, shape=(image_size, image_size, 3), dtype=np.uint8)
         else:
             dim = sum(int(np.prod(s.shape)) for s in self._env.observation_spec().values())
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)

@@ -122,9 +122,7 @@ def make_gym_env(env_cfg, seed: int) -> gym.Env:
         )
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         env.close()
-        raise UserError(
-            f"gymnasium env '{env_id}' has an unbounded action space; DDPG needs finite bounds"
-        )
+        raise UserError(f"gymnasium env '{env_id}' has an unbounded action space; DDPG needs finite bounds")
     if not isinstance(env.observation_space, spaces.Box):
         env = gym.wrappers.FlattenObservation(env)
     model = getattr(env.unwrapped, "model", None)
@@ -168,8 +166,13 @@ def env_rng_state(env: gym.Env) -> dict:
     base = env.unwrapped
     if isinstance(base, DMCEnv):
         _, keys, pos, has_gauss, cached = base.task_random.get_state()  # type: ignore[misc]
-        return {"kind": "RandomState", "keys": np.asarray(keys).tolist(), "pos": int(pos),
-                "has_gauss": int(has_gauss), "cached": float(cached)}
+        return {
+            "kind": "RandomState",
+            "keys": np.asarray(keys).tolist(),
+            "pos": int(pos),
+            "has_gauss": int(has_gauss),
+            "cached": float(cached),
+        }
     return {"kind": "Generator", "state": base.np_random.bit_generator.state}
 
 
@@ -177,7 +180,6 @@ def set_env_rng_state(env: gym.Env, state: dict) -> None:
     base: Any = env.unwrapped
     if state["kind"] == "RandomState":
         keys = np.asarray(state["keys"], dtype=np.uint32)
-        base.task_random.set_state(
-            ("MT19937", keys, state["pos"], state["has_gauss"], state["cached"]))
+        base.task_random.set_state(("MT19937", keys, state["pos"], state["has_gauss"], state["cached"]))
     else:
         base.np_random.bit_generator.state = state["state"]
