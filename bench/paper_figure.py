@@ -126,11 +126,22 @@ def main() -> None:
     found = {(r["a"], r["b"]): r for r in result["improvement"]}
     for key, text, pairs in CLAIMS:
         for a, b in pairs:
-            if (a, b) in found:
-                r = found[(a, b)]
+            if (a, b) not in found:
+                continue
+            r = found[(a, b)]
+            out.append(
+                f"| ({key}) {text} | {a} | {b} | {r['tasks']} | {r['p']:.2f} | "
+                f"[{r['low']:.2f}, {r['high']:.2f}] | {verdict(r['low'], r['high'])} |"
+            )
+            for task in r["tasks"].split(", "):  # and task by task
+                xs = [normalised(x, x.final_eval) for x in by.get((task, a), [])]
+                ys = [normalised(y, y.final_eval) for y in by.get((task, b), [])]
+                p, lo, hi = stats.bootstrap_ci(
+                    stats.probability_of_improvement, stats.as_matrix([xs]), stats.as_matrix([ys])
+                )
                 out.append(
-                    f"| ({key}) {text} | {a} | {b} | {r['tasks']} | {r['p']:.2f} | "
-                    f"[{r['low']:.2f}, {r['high']:.2f}] | {verdict(r['low'], r['high'])} |"
+                    f"| ({key}) on {task} alone | {a} | {b} | {task} | {p:.2f} | "
+                    f"[{lo:.2f}, {hi:.2f}] | {verdict(lo, hi)} |"
                 )
     pix_tasks = sorted({t for t, v in by if v == "pixels"})
     for task in pix_tasks:
@@ -145,8 +156,8 @@ def main() -> None:
         ipx, ild = stats.iqm(stats.as_matrix([px])), stats.iqm(stats.as_matrix([ld]))
         out.append(
             f"| (c) pixels reach a fraction of low-dim, at {f:,} frames | target_bn | "
-            f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | IQM normalised: "
-            f"low-dim {ild:.2f}, pixels {ipx:.2f} |"
+            f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | low-dim better: "
+            f"{verdict(lo, hi)}; IQM normalised low-dim {ild:.2f}, pixels {ipx:.2f} |"
         )
     text = (
         "## Table 1 form (normalised final score: IQM over seeds, 95% stratified bootstrap "

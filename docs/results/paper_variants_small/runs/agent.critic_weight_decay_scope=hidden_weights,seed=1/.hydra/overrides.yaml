@@ -1,0 +1,3 @@
+- seed=1
+- +experiment=paper_variants_small_pixels
+- agent.critic_weight_decay_scope=hidden_weights

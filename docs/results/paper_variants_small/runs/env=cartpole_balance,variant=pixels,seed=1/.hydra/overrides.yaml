@@ -1,4 +1,0 @@
-- variant=pixels
-- env=cartpole_balance
-- seed=1
-- +experiment=paper_variants_small

@@ -1,4 +1,0 @@
-- variant=pixels
-- env=cartpole_balance
-- seed=2
-- +experiment=paper_variants_small

@@ -1,4 +1,0 @@
-- variant=target
-- env=cartpole_balance
-- seed=2
-- +experiment=paper_variants_small

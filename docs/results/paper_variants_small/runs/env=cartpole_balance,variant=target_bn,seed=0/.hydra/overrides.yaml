@@ -1,4 +1,0 @@
-- variant=target_bn
-- env=cartpole_balance
-- seed=0
-- +experiment=paper_variants_small

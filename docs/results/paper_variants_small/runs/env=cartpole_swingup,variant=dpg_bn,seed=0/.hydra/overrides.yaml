@@ -1,4 +1,0 @@
-- variant=dpg_bn
-- env=cartpole_swingup
-- seed=0
-- +experiment=paper_variants_small

@@ -1,4 +1,0 @@
-- variant=dpg_bn
-- env=cartpole_swingup
-- seed=1
-- +experiment=paper_variants_small

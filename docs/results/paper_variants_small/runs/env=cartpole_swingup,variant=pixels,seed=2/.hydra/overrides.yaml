@@ -1,4 +1,0 @@
-- variant=pixels
-- env=cartpole_swingup
-- seed=2
-- +experiment=paper_variants_small

@@ -1,4 +1,0 @@
-- variant=target_bn
-- env=cartpole_swingup
-- seed=2
-- +experiment=paper_variants_small
