@@ -79,8 +79,10 @@ def test_one_failing_job_does_not_stop_the_sweep(tmp_path):
         tmp_path,
         timeout=600,
     )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    # every job ran; the sweep's exit status says one failed
+    assert proc.returncode == 1, proc.stderr[-3000:]
     assert "training diverged" in proc.stderr
+    assert "ddpg: error: 1 of 2 sweep jobs failed" in proc.stderr
     status = {
         float(p.name.split(",")[0].split("=")[1]): json.loads((p / "status.json").read_text())["status"]
         for p in sweep.iterdir()
