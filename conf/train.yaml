@@ -32,7 +32,7 @@ hydra:
   callbacks:
     # after a sweep: name the jobs that failed and exit 1 (every job still runs)
     sweep_report:
-      _target_: ddpg_cli.cli.SweepReport
+      _target_: ddpg_cli.sweeps.SweepReport
   run:
     dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:

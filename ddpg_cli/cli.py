@@ -174,43 +174,6 @@ def _task(fn: Callable) -> Callable:
     return task
 
 
-class SweepReport:
-    """A Hydra callback (conf/train.yaml) that reads each job's status.json once a sweep
-    has run every job, names the jobs that failed, and makes `ddpg train -m` exit 1."""
-
-    failed: list[str] = []
-
-    def __init__(self, **_) -> None:
-        pass
-
-    def on_multirun_end(self, config, **_) -> None:
-        import json
-
-        sweep = Path(str(config.hydra.sweep.dir))
-        jobs = sorted(p.parent for p in sweep.glob("*/status.json"))
-        failed = []
-        for job in jobs:
-            try:
-                status = json.loads((job / "status.json").read_text()).get("status")
-            except (OSError, ValueError):
-                status = "unreadable"
-            if status not in ("done", "interrupted"):
-                failed.append(job.name)
-        SweepReport.failed = failed
-        if failed:
-            print(
-                f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed (their "
-                f"status.json says why): {'; '.join(failed)}",
-                file=sys.stderr,
-                flush=True,
-            )
-
-    def __getattr__(self, name):  # the other hooks: nothing to do
-        if name.startswith("on_"):
-            return lambda *args, **kwargs: None
-        raise AttributeError(name)
-
-
 def compose_error_line(err: BaseException) -> str:
     """Hydra's multi-line compose error as one line: what failed, the choices, the cause."""
     lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
@@ -269,6 +232,8 @@ def run_command(name: str, args: list[str]) -> None:
     fn, _ = COMMANDS[name]
     app = hydra.main(version_base="1.3", config_path=conf_dir(), config_name=name)(_task(fn))
     sys.argv = [sys.argv[0], *args]
+    from ddpg_cli.sweeps import SweepReport
+
     SweepReport.failed = []
     try:
         app()

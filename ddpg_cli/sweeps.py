@@ -1,0 +1,36 @@
+"""What a sweep says when it ends: a Hydra callback, registered in conf/train.yaml."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from hydra.experimental.callback import Callback
+
+
+class SweepReport(Callback):
+    """A Hydra callback (conf/train.yaml) that reads each job's status.json once a sweep
+    has run every job, names the jobs that failed, and makes `ddpg train -m` exit 1."""
+
+    failed: list[str] = []
+
+    def on_multirun_end(self, config, **_) -> None:
+        sweep = Path(str(config.hydra.sweep.dir))
+        jobs = sorted(p.parent for p in sweep.glob("*/status.json"))
+        failed = []
+        for job in jobs:
+            try:
+                status = json.loads((job / "status.json").read_text()).get("status")
+            except (OSError, ValueError):
+                status = "unreadable"
+            if status not in ("done", "interrupted"):
+                failed.append(job.name)
+        SweepReport.failed = failed
+        if failed:
+            print(
+                f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed (their "
+                f"status.json says why): {'; '.join(failed)}",
+                file=sys.stderr,
+                flush=True,
+            )
