@@ -38,7 +38,7 @@ def resume_args(args: list[str]) -> list[str]:
         return args
     if any(a in ("-m", "--multirun") for a in args):
         raise UserError("resume= continues one run; it cannot be combined with -m")
-    run_dir = Path(given[-1])
+    run_dir = Path(given[-1].strip("'\""))  # a sweep job's name holds '=' and ',': quote it
     if not (run_dir / ".hydra" / "config.yaml").is_file():
         raise UserError(f"resume={run_dir} is not a run directory (no .hydra/config.yaml)")
     if not (run_dir / "checkpoints" / "last.pt").is_file():
@@ -46,7 +46,9 @@ def resume_args(args: list[str]) -> list[str]:
     from ddpg_cli.runs import RunLock
 
     RunLock(run_dir).check()  # before Hydra opens the run's log: a live run is left alone
-    extra = [f"hydra.run.dir={run_dir}", "hydra.output_subdir=null"]
+    quoted = "'" + str(run_dir).replace("\\", "\\\\").replace("'", "\\'") + "'"
+    args = [f"resume={quoted}" if a.startswith("resume=") else a for a in args]
+    extra = [f"hydra.run.dir={quoted}", "hydra.output_subdir=null"]
     keys = {a.split("=", 1)[0] for a in args}
     return [*args, *(e for e in extra if e.split("=", 1)[0] not in keys)]
 

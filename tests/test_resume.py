@@ -225,3 +225,15 @@ def test_a_second_writer_is_refused_while_the_run_trains(tmp_path):
         child.communicate(timeout=60)
     assert child.returncode == 0
     assert json.loads((run_dir / "status.json").read_text())["status"] == "interrupted"
+
+
+def test_a_sweep_job_directory_resumes_by_its_path(tmp_path):
+    """A sweep job's directory is named by its overrides ('=' and ','), which Hydra's
+    override grammar would misread unquoted: `resume=` takes the path as given, or quoted."""
+    run_dir = tmp_path / "agent.tau=0.01,noise=ou,seed=0"
+    proc = run_ddpg(["train", *SMALL, "train.steps=800", f"hydra.run.dir='{run_dir}'"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for given in (str(run_dir), f"'{run_dir}'"):
+        proc = run_ddpg(["train", f"resume={given}", f"train.steps={last_step(run_dir) + 400}"], tmp_path)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert last_step(run_dir) == 1600
