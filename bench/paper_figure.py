@@ -33,7 +33,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from ddpg_cli import stats  # noqa: E402
-from ddpg_cli.plot import max_return  # noqa: E402
+from ddpg_cli.plot import max_return, random_returns  # noqa: E402
 from ddpg_cli.runs import export_runs, find_runs  # noqa: E402
 
 # The paper's Table 1 (normalised: random 0, planner 1): lowd = DDPG, cntrl = no target
@@ -76,18 +76,16 @@ def main() -> None:
     ddpg = str(Path(sys.executable).parent / "ddpg")
     subprocess.run([ddpg, "plot", str(dest), f"out={args.out}"], check=True, cwd=ROOT)
     result = json.loads((args.out / "stats.json").read_text())
-    randoms = json.loads((args.out / "random_returns.json").read_text())
-
     runs = find_runs(dest)
+    # the random baselines `ddpg plot` just measured and cached, keyed as plot keys them
+    randoms = random_returns(runs, args.out / "random_returns.json", episodes=10)
     by = {}
     for run in runs:
         by.setdefault((run.task, run.value("variant")), []).append(run)
 
     def normalised(run, value: float) -> float:
         env = run.config.env
-        rand = next(
-            v for k, v in randoms.items() if k.startswith(f"{env.suite}:{env.id}:repeat={env.action_repeat}:")
-        )
+        rand = randoms[f"{run.task}:{env.action_repeat}"]
         return (value - rand) / (max_return(env) - rand)
 
     lines = [
