@@ -20,12 +20,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 def _train(cfg) -> float:
     from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
 
     from ddpg_cli.train import resume_config, train
 
     if cfg.resume:
         cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
         return train(cfg, Path(cfg.resume), resume=True)
+    hydra_cfg = HydraConfig.get()
+    if cfg.logger.wandb and cfg.logger.wandb_group is None and hydra_cfg.mode == RunMode.MULTIRUN:
+        cfg.logger.wandb_group = str(hydra_cfg.sweep.dir)  # a -m sweep is one W&B group
     return train(cfg, _run_dir())
 
 

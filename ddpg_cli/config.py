@@ -133,6 +133,11 @@ class EvalConfig:
     """Evaluate every this many frames (and once at the end)."""
     episodes: int = 10
     """Deterministic episodes (no noise) per evaluation, on a separate env."""
+    video: bool = False
+    """Record each evaluation's first episode as videos/eval-<frame>.mp4 (and log it to
+    TensorBoard and W&B when they are on)."""
+    video_size: int = 256
+    """Video frames are video_size x video_size."""
 
 
 @dataclass
@@ -149,6 +154,19 @@ class LoggerConfig:
     """Write TensorBoard event files into the run directory."""
     progress: bool = True
     """Show the rich progress bar."""
+    wandb: bool = False
+    """Also log to Weights & Biases (the `wandb` extra: pip install 'ddpg[wandb]')."""
+    wandb_project: str = "ddpg"
+    """W&B project."""
+    wandb_entity: str | None = None
+    """W&B entity (user or team); null: the account's default."""
+    wandb_group: str | None = None
+    """W&B group; null: the sweep directory for a `-m` sweep, none for a single run."""
+    wandb_tags: list[str] = field(default_factory=list)
+    """W&B tags, e.g. `logger.wandb_tags=[paper,balance]`."""
+    wandb_mode: str = "online"
+    """`online`, `offline` (written under the run directory; `wandb sync` it later) or
+    `disabled`."""
 
 
 @dataclass

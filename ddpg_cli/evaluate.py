@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 from typing import cast
 
-import gymnasium as gym
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
@@ -17,6 +16,7 @@ from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, summary_table
 from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch
 from ddpg_cli.train import run_episodes
+from ddpg_cli.video import VideoRecorder
 
 
 def stored_config(data: dict, env_overrides) -> DictConfig:
@@ -36,30 +36,6 @@ def check_shapes(data: dict, env) -> None:
             f"checkpoint expects observations {tuple(data['obs_shape'])} and {data['act_dim']} "
             f"action dims; env gives {tuple(obs_shape)} and {act_dim}"
         )
-
-
-class VideoRecorder:
-    """Collects rendered frames of the episode as it runs and writes an mp4."""
-
-    def __init__(self, size: int) -> None:
-        self.size = size
-        self.frames: list[np.ndarray] = []
-
-    def __call__(self, env) -> None:
-        base = env.unwrapped
-        if hasattr(base, "render_frame"):
-            self.frames.append(base.render_frame(self.size, self.size))
-            return
-        try:
-            self.frames.append(env.render())
-        except gym.error.Error as err:
-            raise UserError(f"cannot record a video of this env: {err}") from None
-
-    def save(self, path: Path, fps: int = 30) -> None:
-        import imageio.v2 as imageio
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        imageio.mimwrite(path, self.frames, fps=fps, macro_block_size=1)  # type: ignore[arg-type]
 
 
 def evaluate(cfg, run_dir: Path) -> float:

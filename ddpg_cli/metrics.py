@@ -1,10 +1,17 @@
-"""Metric sinks (CSV, TensorBoard) and the rich console: progress bar and summary table."""
+"""Metric sinks (CSV, TensorBoard, Weights & Biases) and the rich console: progress bar and
+summary table.
+
+Every row goes through `Metrics.write` to every sink, and every eval video through
+`Metrics.video`; a tracking sink that fails mid-run is dropped with one warning, never the run.
+"""
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +63,15 @@ class CSVSink:
         self._file.close()
 
 
+SCALARS = ("return", "length", "critic_loss", "actor_loss", "q_mean", "sps")
+"""The columns the tracking sinks log, as `<kind>/<column>` against the frame."""
+
+
+def scalars(row: dict[str, Any]) -> dict[str, float]:
+    values = {f"{row['kind']}/{key}": row.get(key) for key in SCALARS}
+    return {k: v for k, v in values.items() if isinstance(v, int | float) and not math.isnan(v)}
+
+
 class TensorBoardSink:
     def __init__(self, log_dir: Path, purge_step: int | None = None) -> None:
         from torch.utils.tensorboard import SummaryWriter
@@ -64,31 +80,118 @@ class TensorBoardSink:
         self._writer = SummaryWriter(log_dir=str(log_dir), purge_step=purge_step)
 
     def write(self, row: dict[str, Any]) -> None:
-        kind, step = row["kind"], int(row["step"])
-        for key in ("return", "length", "critic_loss", "actor_loss", "q_mean", "sps"):
-            value = row.get(key)
-            if isinstance(value, int | float) and not math.isnan(value):
-                self._writer.add_scalar(f"{kind}/{key}", value, step)
+        for tag, value in scalars(row).items():
+            self._writer.add_scalar(tag, value, int(row["step"]))
+
+    def video(self, tag: str, path: Path, frames: list, fps: int, step: int) -> None:
+        """An animated GIF in the images tab (torch's add_video needs moviepy)."""
+        from tensorboard.compat.proto.summary_pb2 import Summary
+
+        from ddpg_cli.video import gif_bytes
+
+        height, width = frames[0].shape[:2]
+        image = Summary.Image(
+            height=height, width=width, colorspace=3, encoded_image_string=gif_bytes(frames, fps)
+        )
+        self._writer._get_file_writer().add_summary(
+            Summary(value=[Summary.Value(tag=tag, image=image)]), step
+        )
 
     def close(self) -> None:
         self._writer.close()
 
 
-class Metrics:
-    """Fan one row out to every sink."""
+class WandbSink:
+    """A W&B run named after the run directory, holding the resolved config; its files go
+    under RUN_DIR/wandb/. The run's id is kept in RUN_DIR/wandb.json, so `resume=RUN_DIR`
+    continues the same W&B run. Rows are logged against `frame`; rows a resume redoes are
+    logged again (W&B cannot drop them as CSV and TensorBoard do)."""
 
-    def __init__(self, run_dir: Path, tensorboard: bool, purge_step: int | None = None) -> None:
-        self.sinks: list[Any] = [CSVSink(run_dir / "metrics.csv")]
-        if tensorboard:
-            self.sinks.append(TensorBoardSink(run_dir / "tb", purge_step))
+    STATE = "wandb.json"
+
+    def __init__(self, run_dir: Path, logger_cfg, config: dict) -> None:
+        import wandb
+
+        from ddpg_cli.errors import UserError, first_line
+
+        state_path = run_dir / self.STATE
+        state = json.loads(state_path.read_text()) if state_path.is_file() else {}
+        run_id = state.get("id") or uuid.uuid4().hex[:8]
+        group = state.get("group", logger_cfg.get("wandb_group"))
+        mode = str(logger_cfg.get("wandb_mode", "online"))
+        try:
+            self.run = wandb.init(
+                project=str(logger_cfg.get("wandb_project", "ddpg")),
+                entity=logger_cfg.get("wandb_entity"),
+                group=group,
+                tags=[str(t) for t in logger_cfg.get("wandb_tags", [])],
+                name=run_dir.name,
+                id=run_id,
+                resume="allow",
+                dir=str(run_dir),
+                mode=mode,  # type: ignore[arg-type]
+                config=config,
+                settings=wandb.Settings(console="off"),
+            )
+        except Exception as err:  # wandb raises its own kinds for no key, no network, ...
+            raise UserError(
+                f"W&B did not start in {mode} mode ({type(err).__name__}: {first_line(err)}); "
+                "nothing was trained. Rerun with logger.wandb_mode=offline (sync it later with "
+                "`wandb sync`) or logger.wandb=false"
+            ) from None
+        state_path.write_text(json.dumps({"id": run_id, "group": group}) + "\n")
+        self.run.define_metric("frame")
+        self.run.define_metric("*", step_metric="frame")
 
     def write(self, row: dict[str, Any]) -> None:
-        for sink in self.sinks:
-            sink.write(row)
+        self.run.log({"frame": int(row["step"]), **scalars(row)})
+
+    def video(self, tag: str, path: Path, frames: list, fps: int, step: int) -> None:
+        import wandb
+
+        self.run.log({"frame": step, tag: wandb.Video(str(path), format="mp4")})
 
     def close(self) -> None:
-        for sink in self.sinks:
-            sink.close()
+        self.run.finish()
+
+
+class Metrics:
+    """Fan one row (or video) out to every sink: CSV always, TensorBoard and W&B as
+    `logger` says. `config` is the resolved config W&B records."""
+
+    def __init__(
+        self, run_dir: Path, logger_cfg, purge_step: int | None = None, config: dict | None = None
+    ) -> None:
+        self.sinks: list[Any] = [CSVSink(run_dir / "metrics.csv")]
+        if logger_cfg.get("tensorboard", False):
+            self.sinks.append(TensorBoardSink(run_dir / "tb", purge_step))
+        if logger_cfg.get("wandb", False):
+            self.sinks.append(WandbSink(run_dir, logger_cfg, config or {}))
+
+    def _each(self, method: str, *args) -> None:
+        for sink in list(self.sinks):
+            if not hasattr(sink, method):
+                continue
+            if isinstance(sink, CSVSink):
+                getattr(sink, method)(*args)  # the run's own record: its errors stop the run
+                continue
+            try:
+                getattr(sink, method)(*args)
+            except Exception as err:
+                self.sinks.remove(sink)
+                console.print(
+                    f"[yellow]warning:[/] {type(sink).__name__} failed ({type(err).__name__}: {err}); "
+                    "training goes on without it (metrics.csv has every row)"
+                )
+
+    def write(self, row: dict[str, Any]) -> None:
+        self._each("write", row)
+
+    def video(self, tag: str, path: Path, frames: list, fps: int, step: int) -> None:
+        self._each("video", tag, path, frames, fps, step)
+
+    def close(self) -> None:
+        self._each("close")
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

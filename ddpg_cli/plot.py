@@ -216,58 +216,91 @@ def _normalised_finals(runs: list[Run], rand: float) -> list[float]:
     ]
 
 
-def statistics_rows(
-    table, randoms: dict[str, float], pairs: list[tuple[str, str]], reps: int = 2000
-) -> dict[str, list[dict]]:
-    """IQM with stratified-bootstrap 95% intervals: of the final return per task and
-    group, of the normalised final score per group across its tasks, and P(A > B) of
-    normalised final scores for each pair of groups."""
-    from ddpg_cli import stats
-
-    per_task: list[dict] = []
+def normalised_scores(table, randoms: dict[str, float]) -> dict[str, dict[str, list[float]]]:
+    """group -> task -> the normalised final score of each of its runs."""
     norm: dict[str, dict[str, list[float]]] = defaultdict(dict)
     for task in sorted(table):
         for group in _order(list(table[task])):
             runs = table[task][group]
-            finals = [r.final_eval for r in runs if r.final_eval is not None]
-            point, low, high = stats.bootstrap_ci(stats.iqm, stats.as_matrix([finals]), reps=reps)
-            per_task.append(
-                {"task": task, "group": group, "runs": len(finals), "iqm": point, "low": low, "high": high}
-            )
             env = runs[0].config.env
             scores = _normalised_finals(runs, randoms[task + f":{env.action_repeat}"])
             if scores:
                 norm[group][task] = scores
+    return norm
+
+
+def statistics_rows(
+    table, randoms: dict[str, float], pairs: list[tuple[str, str]], reps: int = 2000
+) -> dict[str, list[dict]]:
+    """rliable's IQM with stratified-bootstrap 95% intervals: of the final return per task
+    and group, of the normalised final score per group across its tasks, and P(A > B) of
+    normalised final scores for each pair of groups."""
+    from ddpg_cli import stats
+
+    per_task: list[dict] = []
+    for task in sorted(table):
+        for group in _order(list(table[task])):
+            finals = [r.final_eval for r in table[task][group] if r.final_eval is not None]
+            if not finals:
+                continue
+            point, low, high = stats.iqm_ci(stats.complete([finals]), reps=reps)
+            per_task.append(
+                {"task": task, "group": group, "runs": len(finals), "iqm": point, "low": low, "high": high}
+            )
+    norm = normalised_scores(table, randoms)
     overall = []
     for group in _order(list(norm)):
         tasks = sorted(norm[group])
-        point, low, high = stats.bootstrap_ci(
-            stats.iqm, stats.as_matrix([norm[group][t] for t in tasks]), reps=reps
+        matrix = stats.complete([norm[group][t] for t in tasks])
+        point, low, high = stats.iqm_ci(matrix, reps=reps)
+        overall.append(
+            {
+                "group": group,
+                "tasks": ", ".join(tasks),
+                "runs": matrix.shape[0],
+                "iqm": point,
+                "low": low,
+                "high": high,
+            }
         )
-        overall.append({"group": group, "tasks": ", ".join(tasks), "iqm": point, "low": low, "high": high})
     improvement = []
     for a, b in pairs:
         common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
         if not common:
             continue
-        x = stats.as_matrix([norm[a][t] for t in common])
-        y = stats.as_matrix([norm[b][t] for t in common])
-        point, low, high = stats.bootstrap_ci(stats.probability_of_improvement, x, y, reps=reps)
+        x = stats.complete([norm[a][t] for t in common])
+        y = stats.complete([norm[b][t] for t in common])
+        point, low, high = stats.improvement_ci(x, y, reps=reps)
         improvement.append({"a": a, "b": b, "tasks": ", ".join(common), "p": point, "low": low, "high": high})
     return {"per_task": per_task, "overall": overall, "improvement": improvement}
 
 
+def draw_profiles(table, randoms: dict[str, float], out: Path) -> bool:
+    """profile.png: rliable performance profiles of each group's normalised final scores
+    (its tasks with the fewest runs any of them has); False when no group has a score."""
+    from ddpg_cli import stats
+
+    norm = normalised_scores(table, randoms)
+    scores = {g: stats.complete([norm[g][t] for t in sorted(norm[g])]) for g in _order(list(norm))}
+    scores = {g: s for g, s in scores.items() if s.size}
+    if not scores:
+        return False
+    stats.draw_profiles(scores, out)
+    return True
+
+
 def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
     lines = [
-        "# Aggregate statistics (final evaluations; 95% stratified bootstrap intervals, 2000 resamples)",
+        "# Aggregate statistics (final evaluations; rliable, 95% stratified bootstrap "
+        "intervals, 2000 resamples)",
         "",
         "## IQM of the normalised final score, across each group's tasks",
         "",
-        "| group | tasks | IQM | 95% CI |",
-        "|---|---|---|---|",
+        "| group | tasks | runs per task | IQM | 95% CI |",
+        "|---|---|---|---|---|",
     ]
     lines += [
-        f"| {r['group']} | {r['tasks']} | {_f(r['iqm'])} | [{_f(r['low'])}, {_f(r['high'])}] |"
+        f"| {r['group']} | {r['tasks']} | {r['runs']} | {_f(r['iqm'])} | [{_f(r['low'])}, {_f(r['high'])}] |"
         for r in result["overall"]
     ]
     lines += [
@@ -299,7 +332,9 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
     lines += [
         "",
         "IQM: mean of the middle 50% of the scores. Normalised score: "
-        "(R - R_random) / (R_max - R_random), as in scores.md.",
+        "(R - R_random) / (R_max - R_random), as in scores.md. Across tasks, each task "
+        "keeps the fewest runs any of them has (the bootstrap needs a full matrix). "
+        "profile.png: the fraction of runs above each normalised score.",
     ]
     (out_dir / "stats.md").write_text("\n".join(lines) + "\n")
     (out_dir / "stats.json").write_text(json.dumps(result, indent=1) + "\n")
@@ -357,6 +392,17 @@ def plot(cfg) -> float:
     write_scores(rows, out_dir)
     print_scores(rows)
     groups = {g for task in table.values() for g in task}
-    write_statistics(statistics_rows(table, randoms, parse_pairs(cfg.compare, groups)), out_dir)
-    console.print(f"wrote {png}, {out_dir / 'scores.md'}, {out_dir / 'scores.csv'}, {out_dir / 'stats.md'}")
+    pairs = parse_pairs(cfg.compare, groups)
+    wrote = [png, out_dir / "scores.md", out_dir / "scores.csv"]
+    from ddpg_cli import stats
+
+    absent = stats.missing()
+    if absent:
+        console.print(f"[yellow]note:[/] no stats.md or profile.png: {absent}")
+    else:
+        write_statistics(statistics_rows(table, randoms, pairs), out_dir)
+        wrote.append(out_dir / "stats.md")
+        if draw_profiles(table, randoms, out_dir / "profile.png"):
+            wrote.append(out_dir / "profile.png")
+    console.print(f"wrote {', '.join(str(p) for p in wrote)}")
     return float(len(runs))

@@ -98,6 +98,21 @@ def check_known_keys(cfg) -> None:
         )
 
 
+def check_wandb(logger_cfg) -> None:
+    """logger.wandb=true: a known mode, and wandb importable (before anything starts)."""
+    check_choice("logger.wandb_mode", logger_cfg.get("wandb_mode", "online"), WANDB_MODES)
+    try:
+        import wandb  # noqa: F401
+    except ImportError:
+        raise UserError(
+            "logger.wandb=true needs the wandb package: pip install 'ddpg[wandb]', "
+            "or run with logger.wandb=false"
+        ) from None
+
+
+WANDB_MODES = ("online", "offline", "disabled")
+
+
 def validate_train(cfg) -> None:
     check_known_keys(cfg)
     check_range("train.steps", cfg.train.steps, low=0, low_open=True)
@@ -129,6 +144,10 @@ def validate_train(cfg) -> None:
         ("train.objective", ("final", "best")),
     ):
         check_choice(choice_key, OmegaConf.select(cfg, choice_key), allowed)
+    if cfg.logger.get("wandb", False):
+        check_wandb(cfg.logger)
+    if cfg.eval.get("video", False):
+        check_range("eval.video_size", cfg.eval.video_size, low=16)
     if len(cfg.network.hidden_sizes) < 2 or min(cfg.network.hidden_sizes) < 1:
         raise UserError(
             "network.hidden_sizes needs at least two positive sizes "

@@ -43,6 +43,7 @@ from ddpg_cli.runtime import (
     setup_torch,
     validate_train,
 )
+from ddpg_cli.video import VideoRecorder
 
 
 def run_episodes(
@@ -179,6 +180,7 @@ class Trainer:
         self.resumed_from: int | None = None
         self.redone = 0
         self.wall_offset = 0.0  # wall time already spent before a resume
+        self.video_time = 0.0  # seconds of eval episodes recorded (rendering, encoding)
         self._start = time.perf_counter()
 
     # ---- pieces -------------------------------------------------------------------------
@@ -211,7 +213,18 @@ class Trainer:
         return stats
 
     def evaluate(self) -> float:
-        returns = run_episodes(self.agent.act, self.eval_env, self.cfg.eval.episodes)
+        """eval.episodes deterministic episodes; with eval.video the first is recorded as
+        videos/eval-<frame>.mp4 and sent to the metrics sinks."""
+        episodes = int(self.cfg.eval.episodes)
+        returns = []
+        if self.cfg.eval.get("video", False):
+            t0 = time.perf_counter()
+            recorder = VideoRecorder(int(self.cfg.eval.video_size))
+            returns += run_episodes(self.agent.act, self.eval_env, 1, frame_hook=recorder)
+            path = recorder.save(self.run_dir / "videos" / f"eval-{self.frame}.mp4")
+            self.metrics.video("eval/video", path, recorder.frames, 30, self.frame)
+            self.video_time += time.perf_counter() - t0
+        returns += run_episodes(self.agent.act, self.eval_env, episodes - len(returns))
         self.last_eval = float(np.mean(returns))
         return self.last_eval
 
@@ -315,7 +328,7 @@ class Trainer:
         total = int(cfg.train.steps)
         every = int(cfg.checkpoint.every)
         purge = self.frame + 1 if resume else None
-        metrics = Metrics(self.run_dir, cfg.logger.tensorboard, purge_step=purge)
+        metrics = self.metrics = Metrics(self.run_dir, cfg.logger, purge_step=purge, config=to_dict(cfg))
         self._start = start = time.perf_counter()
         wall0 = self.wall_offset
         obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
@@ -427,6 +440,11 @@ class Trainer:
                     "final eval return": self.last_eval,
                     "best eval return": self.best_eval,
                     "checkpoint": str(self.ckpt_dir / "last.pt"),
+                    **(
+                        {"eval videos": f"{self.run_dir / 'videos'} ({self.video_time:.1f} s recording)"}
+                        if cfg.eval.get("video", False)
+                        else {}
+                    ),
                 },
             )
         )
@@ -438,7 +456,21 @@ class Trainer:
         return self.best_eval if cfg.train.objective == "best" else self.last_eval
 
 
-SAFE_RESUME_KEYS = ("train.steps", "logger.progress", "logger.tensorboard", "device", "threads")
+SAFE_RESUME_KEYS = (
+    "train.steps",
+    "logger.progress",
+    "logger.tensorboard",
+    "logger.wandb",
+    "logger.wandb_project",
+    "logger.wandb_entity",
+    "logger.wandb_group",
+    "logger.wandb_tags",
+    "logger.wandb_mode",
+    "eval.video",
+    "eval.video_size",
+    "device",
+    "threads",
+)
 
 
 def resume_config(cfg, overrides: list[str]):

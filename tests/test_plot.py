@@ -117,6 +117,7 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     (pair,) = result["improvement"]  # the paper's pair present here: target_bn against target
     assert (pair["a"], pair["b"]) == ("target_bn", "target") and 0 <= pair["p"] <= 1
     assert "## Probability of improvement" in (sweep / "stats.md").read_text()
+    assert (sweep / "profile.png").stat().st_size > 10_000  # rliable's performance profiles
     # a second plot reuses the cached random returns
     mtime = (sweep / "random_returns.json").stat().st_mtime
     assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"], tmp_path).returncode == 0

@@ -1,4 +1,5 @@
-"""The aggregate statistics of `ddpg plot` against scipy's own, and their bootstrap."""
+"""`ddpg plot`'s aggregate statistics: rliable's, on made-up score matrices, checked against
+rliable called directly and against scipy's own definitions."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import pytest
 from scipy.stats import mannwhitneyu, trim_mean
 
 from ddpg_cli import stats
+
+pytest.importorskip("rliable")
 
 
 def test_iqm_is_scipys_trimmed_mean_of_all_scores():
@@ -17,10 +20,10 @@ def test_iqm_is_scipys_trimmed_mean_of_all_scores():
     assert stats.iqm(np.array([[1.0], [2.0], [100.0], [3.0]])) == pytest.approx(2.5)
 
 
-def test_padding_with_nan_leaves_the_statistics_of_the_real_scores():
-    m = stats.as_matrix([[1.0, 2.0, 3.0], [10.0]])
-    assert m.shape == (3, 2) and np.isnan(m[1:, 1]).all()
-    assert stats.iqm(m) == pytest.approx(trim_mean([1.0, 2.0, 3.0, 10.0], 0.25))
+def test_uneven_runs_are_cut_to_the_fewest_any_task_has():
+    m = stats.complete([[1.0, 2.0, 3.0], [10.0, 20.0]])
+    assert m.tolist() == [[1.0, 10.0], [2.0, 20.0]]
+    assert stats.complete([[4.0, 5.0]]).shape == (2, 1)
 
 
 def test_probability_of_improvement_is_the_normalised_mann_whitney_u():
@@ -33,28 +36,55 @@ def test_probability_of_improvement_is_the_normalised_mann_whitney_u():
     assert stats.probability_of_improvement(same + 1, same) == 1.0
 
 
-def test_bootstrap_is_stratified_by_task_and_reproducible():
-    # two tasks on very different scales: a resample that mixed them would move the column means
-    m = np.column_stack([np.arange(5.0), 1000 + np.arange(5.0)])
-    seen = []
+def test_intervals_match_rliable_called_directly():
+    from rliable import library, metrics
 
-    def record(s):
-        seen.append(s.copy())
-        return float(np.nanmean(s))
-
-    stats.bootstrap_ci(record, m, reps=200, seed=3)
-    for s in seen[1:]:
-        assert np.isin(s[:, 0], m[:, 0]).all() and np.isin(s[:, 1], m[:, 1]).all()
-    a = stats.bootstrap_ci(stats.iqm, m, reps=500, seed=3)
-    assert a == stats.bootstrap_ci(stats.iqm, m, reps=500, seed=3)
-    point, low, high = a
-    assert low <= point <= high
+    rng = np.random.default_rng(2)
+    x = rng.gamma(2.0, size=(5, 3))  # 5 runs of 3 tasks
+    y = rng.gamma(1.5, size=(4, 3))
+    point, low, high = stats.iqm_ci(x, reps=500, seed=7)
+    assert (point, low, high) == stats.iqm_ci(x, reps=500, seed=7)  # reproducible
+    np.random.seed(7)  # rliable resamples from numpy's global generator
+    ref_point, ref_ci = library.get_interval_estimates(
+        {"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=500
+    )
+    assert point == pytest.approx(float(ref_point["x"][0]))
+    assert [low, high] == pytest.approx(np.asarray(ref_ci["x"]).ravel().tolist())
+    assert low < point < high
+    p, p_low, p_high = stats.improvement_ci(x, y, reps=500, seed=7)
+    np.random.seed(7)
+    ref_point, ref_ci = library.get_interval_estimates(
+        {"xy": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=500
+    )
+    assert p == pytest.approx(float(ref_point["xy"][0]))
+    assert [p_low, p_high] == pytest.approx(np.asarray(ref_ci["xy"]).ravel().tolist())
 
 
 def test_more_runs_give_a_narrower_interval():
     rng = np.random.default_rng(2)
     widths = []
     for runs in (5, 50):
-        _, low, high = stats.bootstrap_ci(stats.iqm, rng.normal(size=(runs, 2)), reps=500)
+        _, low, high = stats.iqm_ci(rng.normal(size=(runs, 2)), reps=500)
         widths.append(high - low)
     assert widths[1] < widths[0] / 2
+
+
+def test_performance_profiles_are_rliables_and_drawn(tmp_path):
+    from rliable import library
+
+    rng = np.random.default_rng(3)
+    scores = {"a": rng.uniform(0.5, 1.0, size=(4, 2)), "b": rng.uniform(0.0, 0.6, size=(4, 2))}
+    taus = np.linspace(0, 1, 11)
+    profiles, cis = stats.performance_profiles(scores, taus, reps=200)
+    # the fraction of all runs above each tau
+    for g, s in scores.items():
+        assert profiles[g] == pytest.approx([(s > t).mean() for t in taus])
+    ref, _ = library.create_performance_profile(scores, taus, reps=200)
+    assert all(np.array_equal(profiles[g], ref[g]) for g in scores)
+    assert cis["a"].shape == (2, len(taus))
+    out = tmp_path / "profile.png"
+    stats.draw_profiles(scores, out, reps=200)
+    import matplotlib.image as mpimg
+
+    image = mpimg.imread(out)
+    assert image.shape[0] > 300 and image.std() > 0.05  # a drawn figure, not a blank canvas
