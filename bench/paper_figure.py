@@ -103,7 +103,7 @@ def main() -> None:
                 cells.append("-")
                 frames.append("-")
                 continue
-            point, low, high = stats.bootstrap_ci(stats.iqm, stats.as_matrix([scores]))
+            point, low, high = stats.iqm_ci(stats.complete([scores]))
             cells.append(f"{point:.2f} [{low:.2f}, {high:.2f}] (n={len(scores)})")
             frames.append(f"{max(r.evals[-1][0] for r in group):,}")
         lines.append(
@@ -134,9 +134,7 @@ def main() -> None:
             for task in r["tasks"].split(", "):  # and task by task
                 xs = [normalised(x, x.final_eval) for x in by.get((task, a), [])]
                 ys = [normalised(y, y.final_eval) for y in by.get((task, b), [])]
-                p, lo, hi = stats.bootstrap_ci(
-                    stats.probability_of_improvement, stats.as_matrix([xs]), stats.as_matrix([ys])
-                )
+                p, lo, hi = stats.improvement_ci(stats.complete([xs]), stats.complete([ys]))
                 out.append(
                     f"| ({key}) on {task} alone | {a} | {b} | {task} | {p:.2f} | "
                     f"[{lo:.2f}, {hi:.2f}] | {verdict(lo, hi)} |"
@@ -148,10 +146,8 @@ def main() -> None:
         ld = [normalised(r, v) for r in by.get((task, "target_bn"), []) if (v := score_at(r, f)) is not None]
         if not px or not ld:
             continue
-        p, lo, hi = stats.bootstrap_ci(
-            stats.probability_of_improvement, stats.as_matrix([ld]), stats.as_matrix([px])
-        )
-        ipx, ild = stats.iqm(stats.as_matrix([px])), stats.iqm(stats.as_matrix([ld]))
+        p, lo, hi = stats.improvement_ci(stats.complete([ld]), stats.complete([px]))
+        ipx, ild = stats.iqm(stats.complete([px])), stats.iqm(stats.complete([ld]))
         out.append(
             f"| (c) pixels reach a fraction of low-dim, at {f:,} frames | target_bn | "
             f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | low-dim better: "
