@@ -1,0 +1,95 @@
+"""Is behaviour unchanged? Three short `ddpg train` runs whose metrics.csv, under a fixed
+seed, must be identical across a refactor (the wall_time and sps columns aside):
+
+- paper: the paper preset on cartpole_balance (batch norm, OU noise, the fused update);
+- tuned_per_nstep: preset=tuned with buffer=prioritized and 3-step returns on Pendulum-v1;
+- resumed: the paper preset on Pendulum-v1 for 2000 frames, then `resume=` to 4000.
+
+    .venv/bin/python bench/behaviour.py --write   # record bench/results/behaviour.json
+    .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
+
+The record keeps each run's rows (without the timing columns), so a difference is shown as
+the first row that differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+RECORD = ROOT / "bench" / "results" / "behaviour.json"
+TIMING = ("wall_time", "sps")
+COMMON = ["logger.progress=false", "logger.tensorboard=false", "eval.episodes=2", "seed=3"]
+CONFIGS: dict[str, list[list[str]]] = {
+    "paper": [["env=cartpole_balance", "train.steps=4500", "eval.every=1500", "checkpoint.every=1500"]],
+    "tuned_per_nstep": [
+        ["preset=tuned", "env=pendulum", "buffer=prioritized", "buffer.n_step=3", "agent.warmup_steps=1000"]
+        + ["train.steps=3000", "eval.every=1000", "checkpoint.every=1000"]
+    ],
+    "resumed": [
+        ["env=pendulum", "train.steps=2000", "eval.every=500", "checkpoint.every=1000"],
+        ["resume={run}", "train.steps=4000"],
+    ],
+}
+
+
+def ddpg() -> list[str]:
+    script = Path(sys.executable).parent / "ddpg"
+    return [str(script)] if script.exists() else [sys.executable, "-m", "ddpg_cli.cli"]
+
+
+def rows_of(name: str, steps: list[list[str]], tmp: Path) -> list[list[str]]:
+    run = tmp / name
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    for i, args in enumerate(steps):
+        args = [a.format(run=run) for a in args]
+        extra = [*COMMON, f"hydra.run.dir={run}"] if i == 0 else []
+        proc = subprocess.run(
+            [*ddpg(), "train", *args, *extra], cwd=tmp, env=env, capture_output=True, text=True
+        )
+        if proc.returncode != 0:
+            raise SystemExit(f"{name}: ddpg train {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
+    with (run / "metrics.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [[r[k] for k in r if k not in TIMING] for r in rows]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help="record instead of compare")
+    parser.add_argument("--record", type=Path, default=RECORD)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        got = {name: rows_of(name, steps, Path(tmp)) for name, steps in CONFIGS.items()}
+    if args.write:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
+        args.record.write_text(json.dumps(got) + "\n")
+        print(f"recorded {', '.join(f'{k} ({len(v)} rows)' for k, v in got.items())} in {args.record}")
+        return
+    want = json.loads(args.record.read_text())
+    failed = False
+    for name, rows in got.items():
+        ref = want.get(name)
+        if rows == ref:
+            print(f"{name:16} identical ({len(rows)} rows)")
+            continue
+        failed = True
+        ref = ref or []
+        first = next(
+            (i for i, (a, b) in enumerate(zip(rows, ref, strict=False)) if a != b), min(len(rows), len(ref))
+        )
+        print(f"{name:16} DIFFERS at row {first} ({len(rows)} rows, recorded {len(ref)})")
+        print(f"  now:      {rows[first] if first < len(rows) else '-'}")
+        print(f"  recorded: {ref[first] if first < len(ref) else '-'}")
+    sys.exit(1 if failed else 0)
+
+
+if __name__ == "__main__":
+    main()
