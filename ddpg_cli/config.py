@@ -63,11 +63,11 @@ class AgentConfig:
     """Gradient updates per agent step once warm-up is over."""
     target_networks: bool = True
     """Keep target copies of actor and critic; false bootstraps from the online networks."""
-    fused: bool = True
-    """MLP networks: the hand-written update (same arithmetic, ~2x faster on a CPU);
-    false: the plain autograd + torch.optim update. Conv networks always use autograd."""
-    compile: bool = False
-    """torch.compile the autograd update (used instead of the fused one)."""
+    update: str = "fused"
+    """How the update is computed, never what: `fused` (MLP networks only: written out by
+    hand, the same arithmetic, ~1.4x faster on a CPU), `autograd` (autograd + torch.optim,
+    the reference; what conv networks use) or `compiled` (the autograd update under
+    torch.compile)."""
     cudagraphs: bool = False
     """device=cuda: capture replay sampling + the fused update as one CUDA graph."""
 

@@ -9,6 +9,7 @@ import torch
 from omegaconf import OmegaConf
 
 from ddpg_cli.agent.networks import DECAY_SCOPES
+from ddpg_cli.agent.update import update_kind
 from ddpg_cli.errors import UserError
 
 
@@ -144,6 +145,7 @@ def validate_train(cfg) -> None:
         ("train.objective", ("final", "best")),
     ):
         check_choice(choice_key, OmegaConf.select(cfg, choice_key), allowed)
+    update_kind(cfg.agent, str(cfg.network.kind))  # a known implementation that can run
     if cfg.logger.get("wandb", False):
         check_wandb(cfg.logger)
     if cfg.eval.get("video", False):

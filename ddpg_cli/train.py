@@ -163,15 +163,16 @@ class Trainer:
         self.warmup_steps, self.batch_size = int(cfg.agent.warmup_steps), int(cfg.agent.batch_size)
         self.graphed = None
         if cfg.agent.get("cudagraphs", False):
-            if not (self.device_replay and self.agent.fused):
+            if not (self.device_replay and self.agent.update_kind == "fused"):
                 raise UserError(
                     "agent.cudagraphs=true needs device=cuda, MLP networks with "
-                    "agent.fused=true, flat observations and buffer=uniform"
+                    "agent.update=fused, flat observations and buffer=uniform"
                 )
             from ddpg_cli.agent.fused import GraphedStep
 
             self.graphed = GraphedStep(self._device_update)
-        self._compile_pending = self.agent.compiled  # the first update's time is reported
+        # the first update's time is reported: it includes torch.compile's
+        self._compile_pending = self.agent.update_kind == "compiled"
         self.ckpt_dir = self.run_dir / "checkpoints"
         self.frame = 0
         self.episode = 0
@@ -191,7 +192,7 @@ class Trainer:
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 
     def _device_update(self) -> torch.Tensor:
-        return self.agent.update(self.buffer.sample_device(self.batch_size))
+        return self.agent.update(self.buffer.sample_device(self.batch_size))[0]
 
     def update(self, progress: float) -> torch.Tensor:
         """One update on a fresh batch (the captured graph, a device-side sample or a host
@@ -202,14 +203,15 @@ class Trainer:
             return self._device_update()
         batch = self.buffer.sample(self.batch_size, self.device, progress)
         t0 = time.perf_counter()
-        stats = self.agent.update(batch)
+        stats, td_error = self.agent.update(batch)
         if self._compile_pending:
             self._compile_pending = False
             console.print(
-                f"agent.compile: the first update (torch.compile) took {time.perf_counter() - t0:.1f} s"
+                f"agent.update=compiled: the first update (torch.compile) took "
+                f"{time.perf_counter() - t0:.1f} s"
             )
         if self.buffer.prioritized:
-            self.buffer.update_priorities(self.agent.td_error.abs())
+            self.buffer.update_priorities(batch["idx"], td_error.abs())
         return stats
 
     def evaluate(self) -> float:

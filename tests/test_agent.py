@@ -122,9 +122,9 @@ def test_actor_output_in_unit_box():
 
 # ---- the update -------------------------------------------------------------------------
 def test_bellman_target_stops_at_termination_only():
-    agent = agent_for("network.batch_norm=false")
+    agent = agent_for("network.batch_norm=false", "agent.update=autograd")
     b = random_batch()
-    y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    y = agent.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     with torch.no_grad():
         next_q = agent.critic_target(b["next_obs"], agent.actor_target(b["next_obs"]))
     term = b["terminated"].bool()
@@ -132,29 +132,31 @@ def test_bellman_target_stops_at_termination_only():
     torch.testing.assert_close(y[~term], b["reward"][~term] + 0.99 * next_q[~term])
 
 
-def test_soft_update_is_polyak_average():
-    agent = agent_for("agent.tau=0.1")
-    before = [p.clone() for p in agent.critic_target.parameters()]
+@pytest.mark.parametrize("update", ["fused", "autograd"])
+def test_soft_update_is_polyak_average(update):
+    """After an update each target is tau * (the online net after its step) + (1 - tau) *
+    the target before."""
+    agent = agent_for("agent.tau=0.1", f"agent.update={update}")
+    pairs = (("critic_target", "critic"), ("actor_target", "actor"))
+    before = {t: [p.clone() for p in getattr(agent, t).parameters()] for t, _ in pairs}
     agent.update(random_batch())
-    for old, new, online in zip(
-        before, agent.critic_target.parameters(), agent.critic.parameters(), strict=True
-    ):
-        torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
-    before = [p.clone() for p in agent.actor_target.parameters()]
-    agent.soft_update()
-    for old, new, online in zip(
-        before, agent.actor_target.parameters(), agent.actor.parameters(), strict=True
-    ):
-        torch.testing.assert_close(new, 0.1 * online + 0.9 * old)
+    for target, online in pairs:
+        for old, new, now in zip(
+            before[target],
+            getattr(agent, target).parameters(),
+            getattr(agent, online).parameters(),
+            strict=True,
+        ):
+            torch.testing.assert_close(new, 0.1 * now + 0.9 * old)
 
 
-@pytest.mark.parametrize("fused", ["true", "false"])
-def test_update_matches_plain_reference(fused):
+@pytest.mark.parametrize("update", ["fused", "autograd", "compiled"])
+def test_update_matches_plain_reference(update):
     """The agent's update computes the paper's losses: compare with a hand-written one."""
-    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0", f"agent.fused={fused}")
+    agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0", f"agent.update={update}")
     ref = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0")
     b = random_batch()
-    stats = dict(zip(STATS, agent.update(b), strict=True))
+    stats = dict(zip(STATS, agent.update(b)[0], strict=True))
     with torch.no_grad():
         y = b["reward"] + 0.99 * (1 - b["terminated"]) * ref.critic_target(
             b["next_obs"], ref.actor_target(b["next_obs"])
@@ -193,7 +195,7 @@ def test_update_matches_plain_reference(fused):
     ],
 )
 def test_fused_update_equals_autograd_update(overrides):
-    """agent.fused=true computes what the autograd + torch.optim update computes.
+    """agent.update=fused computes what the autograd + torch.optim update computes.
 
     30 updates on random batches from the same initial networks; every parameter, batch-norm
     buffer, target and Adam moment agrees to 2e-6 absolute (float32 rounding: the fused
@@ -202,14 +204,15 @@ def test_fused_update_equals_autograd_update(overrides):
     next batch norm removes) and which no decay moves; Adam turns their rounding-level
     gradients into steps of up to lr, different in each implementation.
     """
-    fused = agent_for(*overrides, "agent.fused=true")
-    plain = agent_for(*overrides, "agent.fused=false")
-    assert fused.fused and not plain.fused
+    fused = agent_for(*overrides, "agent.update=fused")
+    plain = agent_for(*overrides, "agent.update=autograd")
+    assert (fused.update_kind, plain.update_kind) == ("fused", "autograd")
     for i in range(30):
         b = random_batch(seed=i)
         b["terminated"][:5] = 1.0
+        # the stats and the TD errors
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
-    decays_all = plain.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
+    decays_all = plain.updater.s.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
     for name, module in plain.modules().items():
         other = fused.modules()[name].state_dict()
         skip = set() if name == "critic" and decays_all else cancelled_by_batch_norm(module)
@@ -218,14 +221,12 @@ def test_fused_update_equals_autograd_update(overrides):
                 continue
             torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
     for opt_name in ("actor_opt", "critic_opt"):
-        state = getattr(plain, opt_name).state_dict()["state"]
+        # one saved form: per parameter, in parameter order, whichever update wrote it
+        state = getattr(plain, opt_name).state_dict()
         moments = getattr(fused, opt_name).state_dict()
-        assert float(moments["step"]) == float(state[0]["step"]) == 30
-        opt = getattr(plain, opt_name)
-        net = plain.actor if opt_name == "actor_opt" else plain.critic
-        for key in ("exp_avg", "exp_avg_sq"):  # in parameter order, whatever the groups
-            flat = torch.cat([opt.state[p][key].reshape(-1) for p in net.parameters()])
-            torch.testing.assert_close(moments[key], flat, atol=1e-7, rtol=1e-4)
+        assert float(moments["step"]) == float(state["step"]) == 30
+        for key in ("exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(moments[key], state[key], atol=1e-7, rtol=1e-4)
 
 
 @pytest.mark.parametrize(
@@ -242,14 +243,14 @@ def test_fused_update_equals_autograd_update(overrides):
 def test_decay_scope_shrinks_exactly_the_chosen_parameters(scope, expect):
     """One update whose TD error is exactly zero: the critic's loss gives no gradient, so
     only the L2 decay moves a critic parameter, and it moves the chosen ones toward zero."""
-    agent = agent_for(f"agent.critic_weight_decay_scope={scope}", "agent.fused=false")
+    agent = agent_for(f"agent.critic_weight_decay_scope={scope}", "agent.update=autograd")
     b = random_batch()
     b["terminated"][:] = 1.0  # y = r exactly
     with torch.no_grad():
         b["reward"] = agent.critic(b["obs"], b["action"]).clone()  # train mode, as the update
     before = {n: p.detach().clone() for n, p in agent.critic.named_parameters()}
-    agent.update(b)
-    assert float(agent.td_error.abs().max()) == 0.0
+    _, td_error = agent.update(b)
+    assert float(td_error.abs().max()) == 0.0
     for name, p in agent.critic.named_parameters():
         moved = p.detach() - before[name]
         if expect(name):  # toward zero; a zero (a batch norm's initial shift) stays
@@ -276,14 +277,15 @@ def test_decay_scope_is_range_checked():
 
 def test_reward_scale_scales_the_bellman_target():
     b = random_batch()
-    plain, scaled = agent_for(), agent_for("agent.reward_scale=0.1")
-    y1 = plain.bellman_target(b["reward"], b["next_obs"], b["terminated"])
-    y2 = scaled.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    plain = agent_for("agent.update=autograd")
+    scaled = agent_for("agent.reward_scale=0.1", "agent.update=autograd")
+    y1 = plain.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    y2 = scaled.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     torch.testing.assert_close(y2 - y1, (0.1 - 1.0) * b["reward"])
 
 
 def test_fused_act_equals_the_actor_in_eval_mode():
-    agent = agent_for("agent.fused=true")
+    agent = agent_for("agent.update=fused")
     agent.update(random_batch())  # running statistics away from their initial values
     obs = np.random.default_rng(0).standard_normal(OBS).astype(np.float32)
     agent.actor.eval()
@@ -294,11 +296,11 @@ def test_fused_act_equals_the_actor_in_eval_mode():
 
 
 def test_no_target_networks_bootstraps_from_online_nets():
-    agent = agent_for("variant=dpg")
+    agent = agent_for("variant=dpg", "agent.update=autograd")
     assert not hasattr(agent, "actor_target") and not hasattr(agent, "critic_target")
     assert set(agent.modules()) == {"actor", "critic"}
     b = random_batch()
-    y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    y = agent.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     with torch.no_grad():
         expect = b["reward"] + 0.99 * (1 - b["terminated"]) * agent.critic(
             b["next_obs"], agent.actor(b["next_obs"])
@@ -307,15 +309,15 @@ def test_no_target_networks_bootstraps_from_online_nets():
     agent.update(b)  # runs without any soft update
 
 
-@pytest.mark.parametrize("fused", ["false", "true"])
-def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(fused):
+@pytest.mark.parametrize("update", ["autograd", "fused"])
+def test_update_leaves_no_gradient_on_the_critic_from_the_actor_loss(update):
     """After an update the critic's gradients are exactly those of its own loss (at the
     parameters before its step): the actor's loss, computed through the critic, added none."""
     import copy
 
     # no decay: the fused update adds a scoped decay into the gradient buffer, torch.optim
     # inside its step; either way the loss's own gradient is what is compared here
-    agent = agent_for(f"agent.fused={fused}", "agent.critic_weight_decay=0")
+    agent = agent_for(f"agent.update={update}", "agent.critic_weight_decay=0")
     ref = copy.deepcopy(agent.critic)
     ref_actor_t, ref_critic_t = copy.deepcopy(agent.actor_target), copy.deepcopy(agent.critic_target)
     b = random_batch()
@@ -340,3 +342,49 @@ def test_each_variant_builds_a_different_agent(variant, has_bn, has_targets):
     assert any(isinstance(m, nn.BatchNorm1d) for m in mods) is has_bn
     assert hasattr(agent, "critic_target") is has_targets
     assert ("actor_target" in agent.state_dict()) is has_targets
+
+
+# ---- agent.update: which implementation ---------------------------------------------------
+def test_agent_update_names_the_implementation_and_refuses_what_cannot_run():
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.agent.update import update_kind
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.runtime import validate_train
+
+    assert agent_for().update_kind == "fused"  # the default for MLP networks
+    cfg = compose(["variant=pixels"])
+    validate_train(cfg)
+    assert update_kind(cfg.agent, cfg.network.kind) == "autograd"  # what pixels set
+    with pytest.raises(UserError, match="agent.update=fused is written for MLP networks"):
+        validate_train(compose(["variant=pixels", "agent.update=fused"]))
+    with pytest.raises(UserError, match="agent.update=jit is not one of autograd, fused, compiled"):
+        validate_train(compose(["agent.update=jit"]))
+    # configs from before agent.update (checkpoints, runs being resumed) name it the old way
+    assert update_kind(OmegaConf.create({"fused": False}), "mlp") == "autograd"
+    assert update_kind(OmegaConf.create({"fused": True, "compile": True}), "mlp") == "compiled"
+    assert update_kind(OmegaConf.create({"fused": True}), "conv") == "autograd"
+    assert update_kind(OmegaConf.create({}), "mlp") == "fused"
+
+
+@pytest.mark.parametrize("first, then", [("fused", "autograd"), ("autograd", "fused")])
+def test_optimiser_state_written_by_one_update_continues_in_the_other(first, then):
+    """The saved Adam state has one form: a run can continue under the other implementation
+    and take the same steps."""
+    a = agent_for(f"agent.update={first}", "network.batch_norm=false")
+    for i in range(5):
+        a.update(random_batch(seed=i))
+    state = a.state_dict()
+    b = agent_for(f"agent.update={then}", "network.batch_norm=false")
+    b.load_state_dict(state)
+    c = agent_for(f"agent.update={first}", "network.batch_norm=false")
+    c.load_state_dict(state)
+    for i in range(5, 10):
+        torch.testing.assert_close(
+            b.update(random_batch(seed=i)), c.update(random_batch(seed=i)), atol=2e-6, rtol=1e-5
+        )
+    for name, module in c.modules().items():
+        for (key, p), q in zip(
+            module.state_dict().items(), b.modules()[name].state_dict().values(), strict=True
+        ):
+            torch.testing.assert_close(q, p, atol=2e-6, rtol=0, msg=f"{name}.{key}")

@@ -148,10 +148,10 @@ def test_n_step_returns_over_a_real_episode(ending):
 def test_n_step_target_uses_gamma_to_the_n():
     from tests.conftest import agent_for, random_batch
 
-    agent = agent_for("agent.fused=false")
+    agent = agent_for("agent.update=autograd")
     b = random_batch()
     b["discount"] = torch.full((64,), 0.99**3)
-    y = agent.bellman_target(b["reward"], b["next_obs"], b["terminated"], b["discount"])
+    y = agent.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"], b["discount"])
     with torch.no_grad():
         next_q = agent.critic_target(b["next_obs"], agent.actor_target(b["next_obs"]))
     torch.testing.assert_close(y, b["reward"] + 0.99**3 * (1 - b["terminated"]) * next_q)
@@ -167,15 +167,15 @@ def test_n_step_of_one_is_the_one_step_transition():
 def test_fused_update_with_weights_and_discounts_equals_autograd():
     from tests.conftest import agent_for, cancelled_by_batch_norm, random_batch
 
-    fused = agent_for("agent.fused=true")
-    plain = agent_for("agent.fused=false")
+    fused = agent_for("agent.update=fused")
+    plain = agent_for("agent.update=autograd")
     g = torch.Generator().manual_seed(5)
     for i in range(10):
         b = random_batch(seed=i)
         b["weights"] = torch.rand(64, generator=g)
         b["discount"] = 0.99 ** torch.randint(1, 4, (64,), generator=g).float()
+        # the stats and the TD errors
         torch.testing.assert_close(fused.update(b), plain.update(b), atol=2e-6, rtol=1e-5)
-        torch.testing.assert_close(fused.td_error, plain.td_error, atol=2e-6, rtol=1e-5)
     skip = cancelled_by_batch_norm(plain.critic)  # zero exact gradient, no decay: see there
     for (k, p), (_, q) in zip(
         fused.critic.state_dict().items(), plain.critic.state_dict().items(), strict=True
@@ -187,16 +187,16 @@ def test_fused_update_with_weights_and_discounts_equals_autograd():
 def test_weighted_critic_loss_by_hand():
     from tests.conftest import agent_for, random_batch
 
-    agent = agent_for("agent.fused=true")
-    ref = agent_for("agent.fused=false")
+    agent = agent_for("agent.update=fused")
+    ref = agent_for("agent.update=autograd")
     b = random_batch()
     b["weights"] = torch.linspace(0.1, 1.0, 64)
-    y = ref.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    y = ref.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
     with torch.no_grad():
         q = ref.critic(b["obs"], b["action"])
-    stats = agent.update(b)
+    stats, td_error = agent.update(b)
     torch.testing.assert_close(stats[0], (b["weights"] * (q - y) ** 2).mean())
-    torch.testing.assert_close(agent.td_error, q - y)
+    torch.testing.assert_close(td_error, q - y)
 
 
 # ---- storage, checkpoints, the command ---------------------------------------------------
@@ -206,8 +206,8 @@ def test_prioritized_buffer_state_round_trips():
     rng = np.random.default_rng(0)
     for t in range(150):  # wraps; ends mid-episode with pending n-step steps
         buf.add(rng.random(3), rng.random(1), 1.0, rng.random(3), False, t % 40 == 39)
-    buf.sample(8, torch.device("cpu"), 0.3)
-    buf.update_priorities(torch.from_numpy(rng.random(8)))
+    sampled = buf.sample(8, torch.device("cpu"), 0.3)
+    buf.update_priorities(sampled["idx"], torch.from_numpy(rng.random(8)))
     arrays = buf.state_arrays()
     other = make_buffer(cfg.buffer, (3,), 1, seed=1)
     other.load_state_arrays(arrays)
@@ -232,9 +232,9 @@ def test_prioritized_pixels_never_sample_stale_slots():
         buf.add(obs, rng.random(1), 0.0, obs, False, t % 7 == 6)
         if t > 10:
             batch = buf.sample(32, torch.device("cpu"))
-            assert buf.valid[buf.last_idx].all()
+            assert buf.valid[batch["idx"].numpy()].all()
             assert batch["weights"].shape == (32,)
-            buf.update_priorities(torch.from_numpy(rng.random(32)))
+            buf.update_priorities(batch["idx"], torch.from_numpy(rng.random(32)))
     # invalid slots hold priority zero in the tree
     assert (buf.prio.tree.get(np.flatnonzero(~buf.valid)) == 0).all()
 

@@ -10,7 +10,6 @@ batch_size: 64
 warmup_steps: 1000
 updates_per_step: 1
 target_networks: true
-# How the update is computed, not what: the fused update (MLP) is the autograd one by hand.
-fused: true
-compile: false
+# How the update is computed, not what: fused (MLP only) is the autograd one by hand.
+update: fused
 cudagraphs: false

@@ -14,3 +14,4 @@ network:
 agent:
   target_networks: true
   batch_size: 16
+  update: autograd  # the fused update is written for MLP networks

@@ -3,7 +3,7 @@
 On a CPU the 400x300 matmuls of an update already run near the core's peak; the rest of an
 eager autograd update is small-op and bookkeeping overhead (graph building, the optimiser's
 Python, one kernel per parameter tensor). This module computes exactly the update of
-`DDPG._autograd_update` with the same aten kernels autograd would call (addmm, mm,
+`AutogradUpdate` (agent/update.py) with the same aten kernels autograd would call (addmm, mm,
 native_batch_norm and its backward, threshold/tanh backward) and no graph:
 
 - every parameter of the actor and the critic lives in one flat tensor (the modules'
@@ -27,6 +27,8 @@ import torch
 from torch import nn
 
 from ddpg_cli.agent.networks import decayed
+from ddpg_cli.agent.update import Nets, Settings, adam_state, split_like
+from ddpg_cli.errors import UserError
 
 aten = torch.ops.aten
 
@@ -210,11 +212,14 @@ class Adam:
         weight_decay: float | torch.Tensor = 0.0,
         betas=(0.9, 0.999),
         eps: float = 1e-8,
+        params: list[torch.Tensor] | None = None,
     ) -> None:
         """`weight_decay`: a float for every element, or a per-element tensor (the decay of
         each parameter, 0 where none applies) added to the gradient before the fused step,
-        which is what the kernel does with a float."""
+        which is what the kernel does with a float. `params`: the network's parameters that
+        make up the slice, in order (the state is saved per parameter)."""
         self.param, self.grad = param, grad
+        self.params = params if params is not None else [param]
         self.decay_vec = weight_decay if isinstance(weight_decay, torch.Tensor) else None
         self.weight_decay = 0.0 if self.decay_vec is not None else float(weight_decay)
         self.lr, self.betas, self.eps = lr, betas, eps
@@ -242,35 +247,34 @@ class Adam:
             maximize=False,
         )
 
+    def _per_param(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        return split_like(flat, self.params)
+
     def state_dict(self) -> dict:
-        return {
-            "step": self.step_t.clone(),
-            "exp_avg": self.exp_avg.clone(),
-            "exp_avg_sq": self.exp_avg_sq.clone(),
-        }
+        return adam_state(self.step_t, self._per_param(self.exp_avg), self._per_param(self.exp_avg_sq))
 
     def load_state_dict(self, state: dict) -> None:
         if "exp_avg" not in state:
-            raise ValueError(
-                "this checkpoint's optimiser state is torch.optim's "
-                "(agent.fused=false); resume it with agent.fused=false"
+            raise UserError(
+                "this checkpoint's optimiser state is torch.optim's own (written before "
+                "agent.update); resume it with agent.update=autograd"
             )
-        self.step_t.copy_(state["step"])
-        self.exp_avg.copy_(state["exp_avg"])
-        self.exp_avg_sq.copy_(state["exp_avg_sq"])
+        self.step_t.copy_(torch.as_tensor(state["step"]))
+        for dst, key in ((self.exp_avg, "exp_avg"), (self.exp_avg_sq, "exp_avg_sq")):
+            parts = split_like(state[key], self.params)
+            dst.copy_(torch.cat([t.reshape(-1).to(dst) for t in parts]))
 
 
 class FusedUpdate:
-    """The update of DDPG with MLP networks, without autograd (see the module docstring)."""
+    """The update of DDPG with MLP networks, without autograd (see the module docstring).
+    It moves the networks' parameters into its flat tensors: they stay the modules'
+    parameters (views), so the modules, checkpoints and `act` see every step."""
 
-    def __init__(self, agent) -> None:
-        cfg = agent.cfg
-        self.agent = agent
-        self.gamma = float(agent.gamma)
-        self.tau = float(agent.tau)
-        self.reward_scale = float(agent.reward_scale)
-        actor, critic = agent.actor, agent.critic
-        self.h_dim = critic.joint_net[0].in_features - agent.act_dim
+    def __init__(self, nets: Nets, settings: Settings, device: torch.device) -> None:
+        self.gamma, self.tau, self.reward_scale = settings.gamma, settings.tau, settings.reward_scale
+        actor, critic = cast(Any, nets.actor), cast(Any, nets.critic)  # Actor, Critic
+        # the width of the critic's state features: the action's columns come after them
+        self.h_dim = [m for m in critic.state_net if isinstance(m, nn.Linear)][-1].out_features
         n_actor = sum(p.numel() for p in actor.parameters())
         self.flat, grad = flatten_([actor, critic], with_grad=True)
         assert grad is not None
@@ -278,22 +282,24 @@ class FusedUpdate:
         self.actor_plan = parse(actor.net)
         self.critic_state_plan = parse(critic.state_net)
         self.critic_joint_plan = parse(critic.joint_net)
-        self.actor_opt = Adam(self.flat[:n_actor], self.grad[:n_actor], float(cfg.actor_lr))
+        self.actor_opt = Adam(
+            self.flat[:n_actor], self.grad[:n_actor], settings.actor_lr, params=list(actor.parameters())
+        )
         self.critic_opt = Adam(
             self.flat[n_actor:],
             self.grad[n_actor:],
-            float(cfg.critic_lr),
-            self._critic_decay(critic, float(cfg.critic_weight_decay), agent.decay_scope),
+            settings.critic_lr,
+            self._critic_decay(critic, settings.weight_decay, settings.decay_scope),
+            params=list(critic.parameters()),
         )
-        if agent.target_networks:
-            self.target_flat, _ = flatten_([agent.actor_target, agent.critic_target], with_grad=False)
-            t_actor, t_critic = agent.actor_target, agent.critic_target
-        else:
-            t_actor, t_critic = actor, critic
+        self.targets = nets.actor_target is not None
+        if nets.actor_target is not None and nets.critic_target is not None:
+            self.target_flat, _ = flatten_([nets.actor_target, nets.critic_target], with_grad=False)
+        t_actor, t_critic = (cast(Any, m) for m in nets.bootstrap())
         self.t_actor_plan = parse(t_actor.net)
         self.t_critic_state_plan = parse(t_critic.state_net)
         self.t_critic_joint_plan = parse(t_critic.joint_net)
-        self.stats = torch.zeros(3, device=agent.device)
+        self.stats = torch.zeros(3, device=device)
 
     @staticmethod
     def _critic_decay(critic: nn.Module, weight_decay: float, scope: str):
@@ -316,9 +322,20 @@ class FusedUpdate:
         h = forward(state_plan, obs, tape_state)
         return forward(joint_plan, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
 
-    def __call__(
+    def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.step(
+            batch["obs"],
+            batch["action"],
+            batch["reward"],
+            batch["next_obs"],
+            batch["terminated"],
+            batch.get("discount"),
+            batch.get("weights"),
+        )
+
+    def step(
         self, obs, action, reward, next_obs, terminated, discount=None, weights=None
-    ) -> torch.Tensor:
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         batch = obs.shape[0]
         with torch.no_grad():
             # target: y = r + gamma^m (1 - d) Q'(s', mu'(s'))  (m = 1 without n-step)
@@ -336,7 +353,6 @@ class FusedUpdate:
             tape_j: list = []
             q = self._q(self.critic_state_plan, self.critic_joint_plan, obs, action, tape_s, tape_j)
             diff = q - y
-            self.agent.td_error = diff
             wdiff = diff if weights is None else diff * weights
             torch.mean(wdiff * diff, dim=0, out=self.stats[0])
             torch.mean(q, dim=0, out=self.stats[2])
@@ -358,9 +374,9 @@ class FusedUpdate:
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()
 
-            if self.agent.target_networks:
+            if self.targets:
                 self.target_flat.lerp_(self.flat, self.tau)
-        return self.stats
+        return self.stats, diff
 
 
 class GraphedStep:

@@ -159,7 +159,6 @@ class RingState:
     size: int
     pos: int
     rng: np.random.Generator
-    last_idx: np.ndarray | None = None  # the slots of the last prioritized sample
 
     def sample_indices(self, batch_size: int) -> np.ndarray:
         raise NotImplementedError
@@ -201,24 +200,31 @@ class RingState:
     def _sample_slots(self, batch_size: int, progress: float):
         """Slots of a batch and their importance weights (None when uniform)."""
         if self.prio is not None:
-            idx, weights = self.prio.sample(self.rng, batch_size, progress)
-            self.last_idx = idx
-            return idx, weights
+            return self.prio.sample(self.rng, batch_size, progress)
         return self.sample_indices(batch_size), None
 
-    def update_priorities(self, td_abs) -> None:
-        """Priorities of the last sampled batch from its |TD errors| (prioritized only)."""
+    def update_priorities(self, idx, td_abs) -> None:
+        """New priorities of the slots `idx` (a prioritized batch's "idx") from their |TD
+        errors| (prioritized only)."""
         if self.prio is not None:
-            if self.last_idx is None:
-                raise RuntimeError("update_priorities() before any sample()")
             td = td_abs.detach().cpu().numpy() if isinstance(td_abs, torch.Tensor) else td_abs
-            self.prio.update(self.last_idx, td)
+            slots = idx.cpu().numpy() if isinstance(idx, torch.Tensor) else idx
+            self.prio.update(slots, td)
 
     @staticmethod
-    def _tensors(batch: dict, weights, device) -> dict[str, torch.Tensor]:
+    def _tensors(batch: dict, idx, weights, device) -> dict[str, torch.Tensor]:
         if weights is not None:
             batch["weights"] = weights
-        return {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
+        out = {k: torch.from_numpy(v).to(device, non_blocking=True) for k, v in batch.items()}
+        return RingState._with_slots(out, idx, weights)
+
+    @staticmethod
+    def _with_slots(batch: dict[str, torch.Tensor], idx, weights) -> dict[str, torch.Tensor]:
+        """A prioritized batch carries its slots as "idx" (on the host, for the sum tree),
+        which `update_priorities` takes back with the batch's TD errors."""
+        if weights is not None:
+            batch["idx"] = torch.from_numpy(np.asarray(idx))
+        return batch
 
 
 class ReplayBuffer(RingState):
@@ -335,8 +341,8 @@ class ReplayBuffer(RingState):
             batch = {name: rows[:, cols] for name, cols in self.columns.items()}
             if weights is not None:
                 batch["weights"] = torch.from_numpy(weights).to(device, non_blocking=True)
-            return batch
-        return self._tensors({name: getattr(self, name)[idx] for name in self.ARRAYS}, weights, device)
+            return self._with_slots(batch, idx, weights)
+        return self._tensors({name: getattr(self, name)[idx] for name in self.ARRAYS}, idx, weights, device)
 
 
 class FrameReplayBuffer(RingState):
@@ -438,7 +444,7 @@ class FrameReplayBuffer(RingState):
             "next_obs": self._stack(nxt, self.back[nxt]),
             "terminated": self.terminated[idx],
         }
-        return self._tensors(batch, weights, device)
+        return self._tensors(batch, idx, weights, device)
 
 
 def available_memory() -> int:

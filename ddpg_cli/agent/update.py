@@ -1,0 +1,235 @@
+"""How one DDPG update is computed: `agent.update` names the implementation.
+
+- `autograd`: autograd and torch.optim, the reference;
+- `fused`: the same arithmetic written out by hand for MLP networks (agent/fused.py);
+- `compiled`: the autograd update under torch.compile.
+
+Every implementation has one signature: `update(batch) -> (stats, td_error)`, a batch in
+(obs, action, reward, next_obs, terminated; with n-step returns `discount`, with prioritized
+replay `weights`), the tensor of STATS and the per-sample TD error q - y out. Each owns its
+two Adam optimisers, and their state is saved in one form whichever wrote it: per parameter
+of the network, in the order of `module.parameters()` (`adam_state`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ddpg_cli.agent.networks import decayed
+from ddpg_cli.errors import UserError
+
+STATS = ("critic_loss", "actor_loss", "q_mean")
+"""What an update returns first, in this order, as one tensor."""
+
+UPDATES = ("autograd", "fused", "compiled")
+
+
+def update_kind(agent_cfg, net_kind: str) -> str:
+    """The implementation `agent.update` names; configs from before that key (checkpoints,
+    runs being resumed) name it with agent.fused / agent.compile. A combination that cannot
+    run is refused in one line."""
+    if "update" in agent_cfg:
+        kind = str(agent_cfg["update"])  # not .update: a DictConfig's dict method
+    elif agent_cfg.get("compile", False):
+        kind = "compiled"
+    else:
+        kind = "fused" if agent_cfg.get("fused", True) and net_kind == "mlp" else "autograd"
+    if kind not in UPDATES:
+        raise UserError(f"agent.update={kind} is not one of {', '.join(UPDATES)}")
+    if kind == "fused" and net_kind != "mlp":
+        raise UserError(
+            f"agent.update=fused is written for MLP networks, not network.kind={net_kind}; "
+            "use agent.update=autograd or agent.update=compiled"
+        )
+    return kind
+
+
+@dataclass(frozen=True)
+class Nets:
+    """The networks an update trains: online actor and critic, and their targets (None
+    without target networks: bootstrapping then uses the online ones)."""
+
+    actor: nn.Module
+    critic: nn.Module
+    actor_target: nn.Module | None = None
+    critic_target: nn.Module | None = None
+
+    def bootstrap(self) -> tuple[nn.Module, nn.Module]:
+        if self.actor_target is not None and self.critic_target is not None:
+            return self.actor_target, self.critic_target
+        return self.actor, self.critic
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The numbers of an update, read once from the agent config."""
+
+    gamma: float
+    tau: float
+    actor_lr: float
+    critic_lr: float
+    weight_decay: float
+    decay_scope: str
+    reward_scale: float
+
+    @classmethod
+    def of(cls, agent_cfg) -> Settings:
+        return cls(
+            gamma=float(agent_cfg.gamma),
+            tau=float(agent_cfg.tau),
+            actor_lr=float(agent_cfg.actor_lr),
+            critic_lr=float(agent_cfg.critic_lr),
+            weight_decay=float(agent_cfg.critic_weight_decay),
+            decay_scope=str(agent_cfg.get("critic_weight_decay_scope", "all")),
+            reward_scale=float(agent_cfg.get("reward_scale", 1.0)),
+        )
+
+
+# ---- optimiser state, one form for every implementation -----------------------------------
+def adam_state(step: torch.Tensor, exp_avg: list[torch.Tensor], exp_avg_sq: list[torch.Tensor]) -> dict:
+    return {
+        "step": step.detach().clone().float().cpu(),
+        "exp_avg": [t.detach().clone() for t in exp_avg],
+        "exp_avg_sq": [t.detach().clone() for t in exp_avg_sq],
+    }
+
+
+def _adam(params, lr: float, weight_decay: float = 0.0) -> torch.optim.Adam:
+    try:
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, TypeError):
+        return torch.optim.Adam(params, lr=lr, weight_decay=weight_decay)
+
+
+class TorchAdam:
+    """torch.optim.Adam over one network, with coupled L2 decay on the parameters `scope`
+    names (one group for `all`, else decayed + undecayed), saved per parameter."""
+
+    def __init__(self, module: nn.Module, lr: float, weight_decay: float = 0.0, scope: str = "all"):
+        self.params = list(module.parameters())
+        if scope == "all" or weight_decay == 0:
+            self.opt = _adam(self.params, lr, weight_decay)
+        else:
+            flags = decayed(module, scope)
+            groups = [
+                {"params": [p for p, f in zip(self.params, flags, strict=True) if f]},
+                {
+                    "params": [p for p, f in zip(self.params, flags, strict=True) if not f],
+                    "weight_decay": 0.0,
+                },
+            ]
+            self.opt = _adam(groups, lr, weight_decay)
+
+    def zero_grad(self) -> None:
+        self.opt.zero_grad(set_to_none=True)
+
+    def step(self) -> None:
+        self.opt.step()
+
+    def state_dict(self) -> dict:
+        if not self.opt.state:
+            zeros = [torch.zeros_like(p) for p in self.params]
+            return adam_state(torch.zeros(()), zeros, zeros)
+        states = [self.opt.state[p] for p in self.params]
+        return adam_state(
+            torch.as_tensor(states[0]["step"]),
+            [s["exp_avg"] for s in states],
+            [s["exp_avg_sq"] for s in states],
+        )
+
+    def load_state_dict(self, state: dict) -> None:
+        if "state" in state:  # torch.optim's own form (checkpoints from before agent.update)
+            self.opt.load_state_dict(state)
+            return
+        exp_avg, exp_avg_sq = (
+            split_like(state["exp_avg"], self.params),
+            split_like(state["exp_avg_sq"], self.params),
+        )
+        fused = bool(self.opt.defaults.get("fused"))
+        for p, m, v in zip(self.params, exp_avg, exp_avg_sq, strict=True):
+            step = state["step"].detach().clone().float()
+            self.opt.state[p] = {
+                "step": step.to(p.device) if fused else step.cpu(),
+                "exp_avg": m.detach().clone().to(p),
+                "exp_avg_sq": v.detach().clone().to(p),
+            }
+
+
+def split_like(values, params: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+    """Per-parameter tensors from a list of them, or from one flat tensor (the fused update's
+    form before agent.update)."""
+    if isinstance(values, torch.Tensor):
+        return [t.view_as(p) for t, p in zip(values.split([p.numel() for p in params]), params, strict=True)]
+    if len(values) != len(params) or any(v.shape != p.shape for v, p in zip(values, params, strict=True)):
+        raise UserError("the checkpoint's optimiser state does not fit these networks")
+    return list(values)
+
+
+# ---- the autograd update ---------------------------------------------------------------------
+class AutogradUpdate:
+    """The plain update: autograd and torch.optim (the reference the fused one matches);
+    `compiled` runs its step under torch.compile."""
+
+    def __init__(self, nets: Nets, settings: Settings, device: torch.device, compiled: bool = False):
+        self.nets, self.s = nets, settings
+        self.actor_opt = TorchAdam(nets.actor, settings.actor_lr)
+        self.critic_opt = TorchAdam(
+            nets.critic, settings.critic_lr, settings.weight_decay, settings.decay_scope
+        )
+        self._stats = torch.zeros(len(STATS), device=device)
+        self._online = [*nets.actor.parameters(), *nets.critic.parameters()]
+        self._targets = (
+            [*nets.actor_target.parameters(), *nets.critic_target.parameters()]
+            if nets.actor_target is not None and nets.critic_target is not None
+            else None
+        )
+        self._step = torch.compile(self.step) if compiled else self.step
+
+    def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        return self._step(
+            batch["obs"],
+            batch["action"],
+            batch["reward"],
+            batch["next_obs"],
+            batch["terminated"],
+            batch.get("discount"),
+            batch.get("weights"),
+        )
+
+    @torch.no_grad()
+    def bellman_target(self, reward, next_obs, terminated, discount=None) -> torch.Tensor:
+        """y = c r + gamma^m (1 - terminated) Q'(s', mu'(s')); `discount` = gamma^m per
+        sample (n-step returns), else gamma; c = agent.reward_scale."""
+        actor_t, critic_t = self.nets.bootstrap()
+        next_q = critic_t(next_obs, actor_t(next_obs))
+        if self.s.reward_scale != 1.0:
+            reward = reward * self.s.reward_scale
+        return reward + (self.s.gamma if discount is None else discount) * (1.0 - terminated) * next_q
+
+    def step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
+        actor, critic = self.nets.actor, self.nets.critic
+        y = self.bellman_target(reward, next_obs, terminated, discount)
+        q = critic(obs, action)
+        td_error = (q - y).detach()
+        critic_loss = F.mse_loss(q, y) if weights is None else (weights * (q - y) ** 2).mean()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        critic.requires_grad_(False)
+        actor_loss = -critic(obs, actor(obs)).mean()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+        critic.requires_grad_(True)
+
+        if self._targets is not None:
+            with torch.no_grad():
+                torch._foreach_lerp_(self._targets, self._online, self.s.tau)
+        stats = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()])
+        return self._stats.copy_(stats), td_error
