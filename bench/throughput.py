@@ -11,7 +11,7 @@ env steps in both: from the end of the first episode after warm-up to the end of
 so start-up, warm-up, evaluation and checkpoints are outside it.
 
 The limit of a row is 1 / (env step + actor at batch 1 + sample and update), each timed alone
-in one process with the same settings and the project's fastest update (agent.fused=true);
+in one process with the same settings and the project's fastest update (agent.update=fused);
 the table shows our SPS as a fraction of it. Results: bench/results/throughput.json.
 """
 
@@ -179,7 +179,7 @@ def limit_worker(args) -> None:
                 f"agent.batch_size={args.batch}",
                 f"network.hidden_sizes=[{args.hidden}]",
                 f"network.batch_norm={args.bn}",
-                "agent.fused=true",
+                "agent.update=fused",
                 "buffer.capacity=100000",
             ],
         )

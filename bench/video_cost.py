@@ -48,7 +48,7 @@ def main() -> None:
     from ddpg_cli.cli import conf_dir
     from ddpg_cli.config import register
     from ddpg_cli.envs import make_env
-    from ddpg_cli.train import run_episodes
+    from ddpg_cli.rollout import run_episodes
     from ddpg_cli.video import VideoRecorder, gif_bytes
 
     register()

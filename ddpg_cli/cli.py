@@ -22,7 +22,8 @@ def _train(cfg) -> float:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
-    from ddpg_cli.train import resume_config, train
+    from ddpg_cli.runs import resume_config
+    from ddpg_cli.train import train
 
     if cfg.resume:
         cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))

@@ -14,8 +14,8 @@ from ddpg_cli.agent.ddpg import DDPG
 from ddpg_cli.envs import make_env
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, summary_table
+from ddpg_cli.rollout import run_episodes
 from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch
-from ddpg_cli.train import run_episodes
 from ddpg_cli.video import VideoRecorder
 
 

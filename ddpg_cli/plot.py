@@ -54,7 +54,7 @@ def group_key(run: Run, keys: list[str]) -> str:
 def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
     """Mean return of uniform random actions in [-1, 1] (state observations)."""
     from ddpg_cli.envs import make_env
-    from ddpg_cli.train import run_episodes
+    from ddpg_cli.rollout import run_episodes
 
     cfg = OmegaConf.merge(env_cfg, {"pixels": False, "seed": None})
     env = make_env(cfg, run_seed=seed)

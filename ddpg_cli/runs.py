@@ -1,15 +1,19 @@
-"""Run directories: who may write one, and what `ddpg plot` (and anything else that looks
-at results) reads from them.
+"""Run directories: who may write one, the files `ddpg train` keeps there, and what `ddpg
+plot`, `ddpg summarize`, sweeps and bench/ read from them.
 
 A run directory is any directory holding `.hydra/config.yaml`; a sweep directory holds many.
 Only files inside the run directories are read: `.hydra/` (config, overrides, group choices),
-`metrics.csv` and `status.json`. `RunLock` keeps a run directory to one writer at a time.
+`metrics.csv` and `status.json`. `RunLock` keeps a run directory to one writer at a time;
+`write_status` / `status_of` write and read status.json, `truncate_metrics` cuts metrics.csv
+back to a checkpoint, `resume_config` reads the config a resume continues with.
 """
 
 from __future__ import annotations
 
+import csv
 import fcntl
 import json
+import math
 import os
 import socket
 from dataclasses import dataclass, field
@@ -19,7 +23,7 @@ from typing import Any, cast
 from omegaconf import OmegaConf
 
 from ddpg_cli.errors import UserError
-from ddpg_cli.metrics import read_csv
+from ddpg_cli.metrics import CSV_COLUMNS, read_csv
 
 
 @dataclass
@@ -119,7 +123,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _status(path: Path) -> str:
+def status_of(path: Path) -> str:
     """done, failed, running, or crashed (said running, but its process on this host is gone)."""
     file = path / "status.json"
     if not file.is_file():
@@ -163,7 +167,7 @@ def read_run(path: Path) -> Run:
             found_dict = cast(dict, OmegaConf.to_container(found))
             choices = {str(k): str(v) for k, v in found_dict.items() if not str(k).startswith("hydra/")}
     evals, frames, wall = _metrics(path)
-    return Run(path, config, [str(o) for o in overrides], choices, _status(path), evals, frames, wall)
+    return Run(path, config, [str(o) for o in overrides], choices, status_of(path), evals, frames, wall)
 
 
 RESULT_FILES = (
@@ -209,3 +213,68 @@ def find_runs(root: str | Path) -> list[Run]:
     if not runs:
         raise UserError(f"no training runs (directories with .hydra/config.yaml) under {root}")
     return runs
+
+
+def truncate_metrics(path: Path, frame: int) -> int:
+    """Drop metrics.csv rows past `frame`; returns how many frames past it had been logged."""
+    if not path.is_file():
+        return 0
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames or CSV_COLUMNS
+        rows = list(reader)
+    logged = max((int(r["step"]) for r in rows), default=0)
+    kept = [r for r in rows if int(r["step"]) <= frame]
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(kept)
+    os.replace(tmp, path)
+    return max(logged - frame, 0)
+
+
+SAFE_RESUME_KEYS = (
+    "train.steps",
+    "logger.progress",
+    "logger.tensorboard",
+    "logger.wandb",
+    "logger.wandb_project",
+    "logger.wandb_entity",
+    "logger.wandb_group",
+    "logger.wandb_tags",
+    "logger.wandb_mode",
+    "eval.video",
+    "eval.video_size",
+    "device",
+    "threads",
+)
+
+
+def resume_config(cfg, overrides: list[str]):
+    """The run's own config for `resume=RUN_DIR`, with only the safe overrides applied."""
+    run_dir = Path(cfg.resume)
+    stored = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
+    for item in overrides:
+        key = item.lstrip("+~").split("=", 1)[0]
+        if key == "resume" or key.startswith("hydra"):
+            continue
+        if key not in SAFE_RESUME_KEYS:
+            raise UserError(
+                f"'{item}' would change the run being resumed; with resume= only "
+                f"{', '.join(SAFE_RESUME_KEYS)} may be given"
+            )
+        OmegaConf.update(stored, key, OmegaConf.select(cfg, key))
+    stored.resume = str(run_dir)
+    return stored
+
+
+def write_status(run_dir: Path, status: str, **fields) -> None:
+    """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
+    path = Path(run_dir) / "status.json"
+    tmp = path.with_suffix(".json.tmp")
+    fields = {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in fields.items()
+    }  # strict JSON: no NaN or Infinity
+    tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
+    os.replace(tmp, path)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -16,14 +15,13 @@ class SweepReport(Callback):
     failed: list[str] = []
 
     def on_multirun_end(self, config, **_) -> None:
+        from ddpg_cli.runs import status_of
+
         sweep = Path(str(config.hydra.sweep.dir))
         jobs = sorted(p.parent for p in sweep.glob("*/status.json"))
         failed = []
         for job in jobs:
-            try:
-                status = json.loads((job / "status.json").read_text()).get("status")
-            except (OSError, ValueError):
-                status = "unreadable"
+            status = status_of(job)
             if status not in ("done", "interrupted"):
                 failed.append(job.name)
         SweepReport.failed = failed

@@ -1,30 +1,29 @@
 """The training loop, in one place: collect, update, evaluate, checkpoint.
 
-    a = clip(mu(s) + noise, -1, 1)   (uniform random during warm-up)
-    env.step(a) -> replay.add -> agent.update(replay.sample)   every agent step after warm-up
-    every eval.every frames: deterministic episodes on a separate env -> metrics, best.pt
-    every checkpoint.every frames: last.pt
+    until train.steps frames:
+        a = clip(mu(s) + noise, -1, 1)   (uniform random during warm-up)
+        env.step(a) -> replay.add -> agent.update(replay.sample)   after warm-up
+        at an episode's end: its train row in metrics.csv
+        every eval.every frames: deterministic episodes on a separate env -> metrics, best.pt
+        every checkpoint.every frames (at the next episode end): last.pt
 
-Steps count environment frames: with action repeat k one agent step is k frames.
+`Trainer.run` is that loop; `Every`, `Until` and `Pending` are its schedules. Steps count
+environment frames: with action repeat k one agent step is k frames.
 """
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 import os
 import signal
 import socket
 import time
-from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG, STATS
@@ -33,8 +32,9 @@ from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import to_dict
 from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
-from ddpg_cli.metrics import CSV_COLUMNS, Metrics, console, progress_bar, summary_table
-from ddpg_cli.runs import RunLock
+from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
+from ddpg_cli.rollout import run_episodes
+from ddpg_cli.runs import RunLock, truncate_metrics, write_status
 from ddpg_cli.runtime import (
     global_rng_state,
     resolve_device,
@@ -46,28 +46,62 @@ from ddpg_cli.runtime import (
 from ddpg_cli.video import VideoRecorder
 
 
-def run_episodes(
-    policy: Callable[[np.ndarray], np.ndarray], env: gym.Env, episodes: int, frame_hook=None
-) -> list[float]:
-    """Episode returns of `policy(obs) -> action`; `frame_hook(env)` runs after each reset/step."""
-    returns = []
-    for _ in range(episodes):
-        obs, _ = env.reset()
-        if frame_hook:
-            frame_hook(env)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(policy(obs))
-            if frame_hook:
-                frame_hook(env)
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return returns
+class Every:
+    """Due each time the frame count crosses a multiple of `every` (one agent step can
+    advance several frames)."""
+
+    def __init__(self, every: int) -> None:
+        self.every = every
+
+    def __call__(self, prev: int, now: int) -> bool:
+        return now // self.every > prev // self.every
 
 
-def _crossed(prev: int, now: int, every: int) -> bool:
-    return now // every > prev // every
+class Until:
+    """True while fewer than `total` frames have run."""
+
+    def __init__(self, total: int) -> None:
+        self.total = total
+
+    def __call__(self, frame: int) -> bool:
+        return frame < self.total
+
+
+class Pending:
+    """A periodic checkpoint that waits for the episode's end, so a resume starts from a
+    reset, unless a whole period passes without one (long or endless episodes)."""
+
+    def __init__(self, every: Every) -> None:
+        self.every = every
+        self.since: int | None = None
+
+    def due(self, prev: int, now: int, episode_ended: bool) -> bool:
+        if self.since is None and self.every(prev, now):
+            self.since = now
+        if self.since is None or not (episode_ended or now - self.since >= self.every.every):
+            return False
+        self.since = None
+        return True
+
+
+@dataclass
+class EpisodeStats:
+    """The running episode: return, frames, and its updates' summed STATS (kept on the
+    device, read once at the episode's end)."""
+
+    start_frame: int
+    start_time: float
+    stats_sum: torch.Tensor
+    ret: float = 0.0
+    length: int = 0
+    updates: int = 0
+
+    @classmethod
+    def begin(cls, frame: int, n_stats: int, device) -> EpisodeStats:
+        return cls(frame, time.perf_counter(), torch.zeros(n_stats, device=device))
+
+    def next(self, frame: int, now: float) -> EpisodeStats:
+        return EpisodeStats(frame, now, self.stats_sum.zero_())
 
 
 class StopRequest:
@@ -103,25 +137,6 @@ class StopRequest:
     @property
     def name(self) -> str:
         return signal.Signals(self.signum).name if self.signum else ""
-
-
-def truncate_metrics(path: Path, frame: int) -> int:
-    """Drop metrics.csv rows past `frame`; returns how many frames past it had been logged."""
-    if not path.is_file():
-        return 0
-    with path.open(newline="") as f:
-        reader = csv.DictReader(f)
-        fields = reader.fieldnames or CSV_COLUMNS
-        rows = list(reader)
-    logged = max((int(r["step"]) for r in rows), default=0)
-    kept = [r for r in rows if int(r["step"]) <= frame]
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(kept)
-    os.replace(tmp, path)
-    return max(logged - frame, 0)
 
 
 class Trainer:
@@ -161,6 +176,8 @@ class Trainer:
             self.buffer.to_device(self.device)
         # read in the hot loop: plain ints, no OmegaConf lookups
         self.warmup_steps, self.batch_size = int(cfg.agent.warmup_steps), int(cfg.agent.batch_size)
+        self.updates_per_step = int(cfg.agent.updates_per_step)
+        self.can_update_after = max(self.warmup_steps, self.batch_size)
         self.graphed = None
         if cfg.agent.get("cudagraphs", False):
             if not (self.device_replay and self.agent.update_kind == "fused"):
@@ -182,6 +199,8 @@ class Trainer:
         self.redone = 0
         self.wall_offset = 0.0  # wall time already spent before a resume
         self.video_time = 0.0  # seconds of eval episodes recorded (rendering, encoding)
+        self.last_ep_return = "-"
+        self.interrupted = ""
         self._start = time.perf_counter()
 
     # ---- pieces -------------------------------------------------------------------------
@@ -324,184 +343,141 @@ class Trainer:
 
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool = False) -> float:
+        """Collect and update until train.steps frames; evaluate and checkpoint on schedule;
+        stop cleanly (checkpoint first) on SIGINT / SIGTERM / SIGUSR1."""
         if resume:
             self.restore()
         cfg = self.cfg
-        total = int(cfg.train.steps)
-        every = int(cfg.checkpoint.every)
-        purge = self.frame + 1 if resume else None
-        metrics = self.metrics = Metrics(self.run_dir, cfg.logger, purge_step=purge, config=to_dict(cfg))
-        self._start = start = time.perf_counter()
-        wall0 = self.wall_offset
+        until = Until(int(cfg.train.steps))
+        evaluation = Every(int(cfg.eval.every))
+        periodic = Pending(Every(int(cfg.checkpoint.every)))
+        self.metrics = Metrics(
+            self.run_dir, cfg.logger, purge_step=self.frame + 1 if resume else None, config=to_dict(cfg)
+        )
+        self.stop = StopRequest()
+        self._start = time.perf_counter()
+        self.episode_now = EpisodeStats.begin(self.frame, len(STATS), self.device)
+        self.run_start_frame = self.frame
         obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
-        ep_return, ep_len = 0.0, 0
-        stats_sum = torch.zeros(len(STATS), device=self.device)  # summed on device, read
-        n_updates = 0  # once an episode
-        ep_start_time, ep_start_frame, run_start_frame = start, self.frame, self.frame
-        last_ep_return = "-"
-        pending_since: int | None = None  # a periodic last.pt waits for the episode's end
-        can_update_after = max(self.warmup_steps, self.batch_size)
-        # plain ints: an OmegaConf lookup per step costs as much as the env step
-        updates_per_step, eval_every = int(cfg.agent.updates_per_step), int(cfg.eval.every)
-        stop = StopRequest()
         try:
-            with stop, progress_bar(total, cfg.logger.progress) as bar:
-                task = bar.add_task(
-                    "train", total=total, completed=self.frame, sps=0.0, ep_return="-", eval_return="-"
+            with self.stop, progress_bar(until.total, cfg.logger.progress) as self.bar:
+                self.bar_task = self.bar.add_task(
+                    "train", total=until.total, completed=self.frame, sps=0.0, ep_return="-", eval_return="-"
                 )
-                while self.frame < total:
+                while until(self.frame):
                     if obs is None:
-                        obs, _ = self.env.reset()
-                        self.noise.reset()
-                    action = self.select_action(obs)
-                    next_obs, reward, terminated, truncated, info = self.env.step(action)
-                    done = terminated or truncated
-                    self.buffer.add(obs, action, reward, next_obs, terminated, done)
-                    obs = next_obs
+                        obs = self.begin_episode()
                     prev = self.frame
-                    frames = info.get("frames", 1)
-                    self.frame += frames
-                    ep_return += float(reward)
-                    ep_len += frames
-
-                    if self.frame >= can_update_after:
-                        for _ in range(updates_per_step):
-                            stats_sum += self.update(self.frame / total)
-                            n_updates += 1
-
+                    obs, done, frames = self.step(obs, until.total)
+                    final = not until(self.frame)
                     if done:
-                        now = time.perf_counter()
-                        self.episode += 1
-                        row = {
-                            "step": self.frame,
-                            "kind": "train",
-                            "episode": self.episode,
-                            "wall_time": wall0 + now - start,
-                            "return": ep_return,
-                            "length": ep_len,
-                            "sps": (self.frame - ep_start_frame) / max(now - ep_start_time, 1e-9),
-                        }
-                        if n_updates:
-                            row |= dict(zip(STATS, (stats_sum / n_updates).tolist(), strict=True))
-                        metrics.write(row)
-                        self.check_finite(row)
-                        last_ep_return = f"{ep_return:.1f}"
-                        stats_sum.zero_()
-                        n_updates = 0
-                        ep_start_time, ep_start_frame = now, self.frame
+                        self.end_episode()
                         obs = None
-                        ep_return, ep_len = 0.0, 0
-
-                    final = self.frame >= total
-                    if _crossed(prev, self.frame, eval_every) or final:
-                        value = self.evaluate()
-                        metrics.write(
-                            {
-                                "step": self.frame,
-                                "kind": "eval",
-                                "episode": self.episode,
-                                "wall_time": wall0 + time.perf_counter() - start,
-                                "return": value,
-                                "length": cfg.eval.episodes,
-                            }
-                        )
-                        if value > self.best_eval:
-                            self.best_eval = value
-                            self.save("best.pt")
-                        bar.update(task, eval_return=f"{value:.1f}")
-                    if _crossed(prev, self.frame, every) and pending_since is None:
-                        pending_since = self.frame
-                    overdue = pending_since is not None and self.frame - pending_since >= every
-                    if final or stop.signum or (pending_since is not None and (done or overdue)):
+                    if evaluation(prev, self.frame) or final:
+                        self.evaluate_and_log()
+                    if periodic.due(prev, self.frame, done) or final or self.stop.signum:
                         self.save_last(mid_episode=not done)
-                        pending_since = None
-                    if self.frame % 256 < frames or final:
-                        elapsed = time.perf_counter() - start
-                        bar.update(
-                            task,
-                            completed=self.frame,
-                            sps=(self.frame - run_start_frame) / max(elapsed, 1e-9),
-                            ep_return=last_ep_return,
-                        )
-                    if stop.signum:
+                    self.show_progress(frames, final)
+                    if self.stop.signum:
                         break
         finally:
-            metrics.close()
-        elapsed = time.perf_counter() - start
-        self.interrupted = stop.name
-        console.print(
-            summary_table(
-                f"ddpg train: {cfg.env.id}",
-                {
-                    "run dir": str(self.run_dir),
-                    "frames": f"{self.frame:,}"
-                    + (f" (resumed at {self.resumed_from:,})" if self.resumed_from is not None else ""),
-                    "episodes": self.episode,
-                    "wall time": f"{elapsed:.1f} s",
-                    "frames/s": (self.frame - run_start_frame) / max(elapsed, 1e-9),
-                    "final eval return": self.last_eval,
-                    "best eval return": self.best_eval,
-                    "checkpoint": str(self.ckpt_dir / "last.pt"),
-                    **(
-                        {"eval videos": f"{self.run_dir / 'videos'} ({self.video_time:.1f} s recording)"}
-                        if cfg.eval.get("video", False)
-                        else {}
-                    ),
-                },
-            )
-        )
-        if stop.signum:
-            console.print(
-                f"stopped by {stop.name} at frame {self.frame:,}; checkpoint written. "
-                f"Resume with: ddpg train resume={self.run_dir}"
-            )
+            self.metrics.close()
+        self.interrupted = self.stop.name
+        self.print_summary()
         return self.best_eval if cfg.train.objective == "best" else self.last_eval
 
+    def begin_episode(self) -> np.ndarray:
+        obs, _ = self.env.reset()
+        self.noise.reset()
+        return obs
 
-SAFE_RESUME_KEYS = (
-    "train.steps",
-    "logger.progress",
-    "logger.tensorboard",
-    "logger.wandb",
-    "logger.wandb_project",
-    "logger.wandb_entity",
-    "logger.wandb_group",
-    "logger.wandb_tags",
-    "logger.wandb_mode",
-    "eval.video",
-    "eval.video_size",
-    "device",
-    "threads",
-)
+    def step(self, obs: np.ndarray, total: int) -> tuple[np.ndarray, bool, int]:
+        """One agent step: act, step the env (action repeat: several frames), store the
+        transition, and update as agent.updates_per_step says once warm-up is over."""
+        action = self.select_action(obs)
+        next_obs, reward, terminated, truncated, info = self.env.step(action)
+        done = terminated or truncated
+        self.buffer.add(obs, action, reward, next_obs, terminated, done)
+        frames = info.get("frames", 1)
+        self.frame += frames
+        ep = self.episode_now
+        ep.ret += float(reward)
+        ep.length += frames
+        if self.frame >= self.can_update_after:
+            for _ in range(self.updates_per_step):
+                ep.stats_sum += self.update(self.frame / total)
+                ep.updates += 1
+        return next_obs, done, frames
 
+    def end_episode(self) -> None:
+        """The episode's train row (its return, and the mean losses of its updates)."""
+        now = time.perf_counter()
+        ep = self.episode_now
+        self.episode += 1
+        row = {
+            "step": self.frame,
+            "kind": "train",
+            "episode": self.episode,
+            "wall_time": self.wall_offset + now - self._start,
+            "return": ep.ret,
+            "length": ep.length,
+            "sps": (self.frame - ep.start_frame) / max(now - ep.start_time, 1e-9),
+        }
+        if ep.updates:
+            row |= dict(zip(STATS, (ep.stats_sum / ep.updates).tolist(), strict=True))
+        self.metrics.write(row)
+        self.check_finite(row)
+        self.last_ep_return = f"{ep.ret:.1f}"
+        self.episode_now = ep.next(self.frame, now)
 
-def resume_config(cfg, overrides: list[str]):
-    """The run's own config for `resume=RUN_DIR`, with only the safe overrides applied."""
-    run_dir = Path(cfg.resume)
-    stored = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
-    for item in overrides:
-        key = item.lstrip("+~").split("=", 1)[0]
-        if key == "resume" or key.startswith("hydra"):
-            continue
-        if key not in SAFE_RESUME_KEYS:
-            raise UserError(
-                f"'{item}' would change the run being resumed; with resume= only "
-                f"{', '.join(SAFE_RESUME_KEYS)} may be given"
+    def evaluate_and_log(self) -> None:
+        value = self.evaluate()
+        self.metrics.write(
+            {
+                "step": self.frame,
+                "kind": "eval",
+                "episode": self.episode,
+                "wall_time": self.wall_offset + time.perf_counter() - self._start,
+                "return": value,
+                "length": self.cfg.eval.episodes,
+            }
+        )
+        if value > self.best_eval:
+            self.best_eval = value
+            self.save("best.pt")
+        self.bar.update(self.bar_task, eval_return=f"{value:.1f}")
+
+    def show_progress(self, frames: int, final: bool) -> None:
+        if self.frame % 256 < frames or final:
+            elapsed = time.perf_counter() - self._start
+            self.bar.update(
+                self.bar_task,
+                completed=self.frame,
+                sps=(self.frame - self.run_start_frame) / max(elapsed, 1e-9),
+                ep_return=self.last_ep_return,
             )
-        OmegaConf.update(stored, key, OmegaConf.select(cfg, key))
-    stored.resume = str(run_dir)
-    return stored
 
-
-def write_status(run_dir: Path, status: str, **fields) -> None:
-    """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
-    path = Path(run_dir) / "status.json"
-    tmp = path.with_suffix(".json.tmp")
-    fields = {
-        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in fields.items()
-    }  # strict JSON: no NaN or Infinity
-    tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
-    os.replace(tmp, path)
+    def print_summary(self) -> None:
+        elapsed = time.perf_counter() - self._start
+        rows = {
+            "run dir": str(self.run_dir),
+            "frames": f"{self.frame:,}"
+            + (f" (resumed at {self.resumed_from:,})" if self.resumed_from is not None else ""),
+            "episodes": self.episode,
+            "wall time": f"{elapsed:.1f} s",
+            "frames/s": (self.frame - self.run_start_frame) / max(elapsed, 1e-9),
+            "final eval return": self.last_eval,
+            "best eval return": self.best_eval,
+            "checkpoint": str(self.ckpt_dir / "last.pt"),
+        }
+        if self.cfg.eval.get("video", False):
+            rows["eval videos"] = f"{self.run_dir / 'videos'} ({self.video_time:.1f} s recording)"
+        console.print(summary_table(f"ddpg train: {self.cfg.env.id}", rows))
+        if self.stop.signum:
+            console.print(
+                f"stopped by {self.stop.name} at frame {self.frame:,}; checkpoint written. "
+                f"Resume with: ddpg train resume={self.run_dir}"
+            )
 
 
 def train(cfg, run_dir: Path, resume: bool = False) -> float:
