@@ -25,8 +25,9 @@ train: install
 test: install
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
+# under a minute: no learning checks, no ddpg subprocesses, no long checks (`thorough`)
 test-fast: install
-	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow and not thorough" $(PYTEST_ARGS)
 
 # about a minute: fails if preset=tuned stops learning cartpole_swingup
 check-tuned: install

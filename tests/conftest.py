@@ -42,6 +42,61 @@ def compose(overrides: list[str] | None = None, config_name: str = "train"):
         return hydra_compose(config_name=config_name, overrides=overrides or [])
 
 
+# ---- tiers ----------------------------------------------------------------------------------
+_SPAWNS = ("run_ddpg(", "start(", "subprocess.", "tiny_run(")
+
+
+def _spawns(fn) -> bool:
+    import inspect
+
+    try:
+        source = inspect.getsource(fn)
+    except (OSError, TypeError):
+        return False
+    return any(s in source for s in _SPAWNS)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Mark `thorough` every test that runs `ddpg` (or python) as a subprocess, itself or
+    through a fixture: `make test-fast` (-m "not slow and not thorough") leaves them out.
+    Found from the source, so a new test that spawns is in the right tier without anyone
+    remembering to mark it. Long in-process tests carry the mark by hand."""
+    for item in items:
+        fixtures = getattr(item, "_fixtureinfo", None)
+        defs = fixtures.name2fixturedefs.values() if fixtures is not None else ()
+        funcs = [getattr(item, "function", None), *(d[-1].func for d in defs if d)]
+        if any(_spawns(f) for f in funcs if f is not None):
+            item.add_marker(pytest.mark.thorough)
+
+
+@pytest.fixture
+def ddpg_here(tmp_path, monkeypatch, capsys):
+    """`ddpg ARGS` in this process, through the CLI's own `main`, from tmp_path: returns
+    (exit code, stderr). For the checks of what a user is told, without a subprocess."""
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ddpg_cli.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    monkeypatch.delenv("HYDRA_FULL_ERROR", raising=False)
+    monkeypatch.setattr(sys, "argv", ["ddpg"])
+
+    def call(args: list[str]) -> tuple[int, str]:
+        GlobalHydra.instance().clear()
+        capsys.readouterr()
+        code = 0
+        try:
+            main(list(args))
+        except SystemExit as exit_:
+            code = exit_.code if isinstance(exit_.code, int) else 1
+        finally:
+            GlobalHydra.instance().clear()
+        return code, capsys.readouterr().err
+
+    return call
+
+
 def run_ddpg(args: list[str], cwd: Path, timeout: float = 300, env: dict | None = None):
     """Run `ddpg ARGS` as a user would; returns the CompletedProcess (text, both streams)."""
     full_env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **(env or {})}

@@ -150,7 +150,9 @@ def test_soft_update_is_polyak_average(update):
             torch.testing.assert_close(new, 0.1 * now + 0.9 * old)
 
 
-@pytest.mark.parametrize("update", ["fused", "autograd", "compiled"])
+@pytest.mark.parametrize(
+    "update", ["fused", "autograd", pytest.param("compiled", marks=pytest.mark.thorough)]
+)
 def test_update_matches_plain_reference(update):
     """The agent's update computes the paper's losses: compare with a hand-written one."""
     agent = agent_for("network.batch_norm=false", "agent.critic_weight_decay=0", f"agent.update={update}")
@@ -182,16 +184,21 @@ def test_update_matches_plain_reference(update):
 @pytest.mark.parametrize(
     "overrides",
     [
-        [],
-        ["network.batch_norm=false"],
-        ["variant=dpg"],
-        ["variant=dpg_bn"],
-        ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
-        ["agent.critic_weight_decay_scope=hidden_weights"],
-        ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
-        ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
-        ["agent.reward_scale=0.1"],
-        ["agent.critic_weight_decay=0"],
+        [],  # the paper preset: the one of these make test-fast runs
+        *(
+            pytest.param(o, marks=pytest.mark.thorough)
+            for o in (
+                ["network.batch_norm=false"],
+                ["variant=dpg"],
+                ["variant=dpg_bn"],
+                ["agent.updates_per_step=2", "network.hidden_sizes=[64,48,32]"],
+                ["agent.critic_weight_decay_scope=all"],
+                ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
+                ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
+                ["agent.reward_scale=0.1"],
+                ["agent.critic_weight_decay=0"],
+            )
+        ),
     ],
 )
 def test_fused_update_equals_autograd_update(overrides):

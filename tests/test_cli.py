@@ -1,4 +1,6 @@
-"""`ddpg` as a user runs it: real subprocesses, real run directories and checkpoint files."""
+"""`ddpg` as a user runs it: real subprocesses, real run directories and checkpoint files.
+What a user is told about bad input is checked in this process (`ddpg_here`), through the
+same `main`."""
 
 from __future__ import annotations
 
@@ -12,12 +14,14 @@ import torch
 from tests.conftest import TINY, run_ddpg
 
 
-def one_error_line(proc) -> str:
-    """A user error: exit 2, no traceback, one `ddpg: error:` line."""
-    assert proc.returncode == 2, (proc.returncode, proc.stderr[-2000:])
-    assert "Traceback" not in proc.stderr
-    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("ddpg: error:")]
-    assert len(lines) == 1, proc.stderr
+def one_error_line(result) -> str:
+    """A user error: exit 2, no traceback, one `ddpg: error:` line. `result`: a finished
+    subprocess, or (exit code, stderr) from `ddpg_here`."""
+    code, stderr = (result.returncode, result.stderr) if hasattr(result, "returncode") else result
+    assert code == 2, (code, stderr[-2000:])
+    assert "Traceback" not in stderr
+    lines = [ln for ln in stderr.splitlines() if ln.startswith("ddpg: error:")]
+    assert len(lines) == 1, stderr
     return lines[0]
 
 
@@ -27,8 +31,8 @@ def test_help_lists_commands(tmp_path):
     assert "train" in proc.stdout and "eval" in proc.stdout
 
 
-def test_unknown_command(tmp_path):
-    line = one_error_line(run_ddpg(["trian"], tmp_path))
+def test_unknown_command(ddpg_here):
+    line = one_error_line(ddpg_here(["trian"]))
     assert "unknown command 'trian'" in line and "train" in line
 
 
@@ -197,8 +201,8 @@ def test_a_sweep_whose_jobs_fail_runs_every_job_then_exits_1(tmp_path):
     assert all(("agent.tau=2" in name) == (name in summary) for name in statuses)
 
 
-def test_hydra_flag_errors_are_one_line(tmp_path):
-    line = one_error_line(run_ddpg(["train", "-m", "seed=0,1", "--cfg", "job"], tmp_path))
+def test_hydra_flag_errors_are_one_line(ddpg_here):
+    line = one_error_line(ddpg_here(["train", "-m", "seed=0,1", "--cfg", "job"]))
     assert "Only one of --run, --multirun, --cfg" in line
 
 
@@ -240,19 +244,25 @@ def test_shell_completion(tmp_path):
         (["buffer.capacity=1000000000000"], "buffer.capacity=1000000000000 but only"),
     ],
 )
-def test_train_user_errors(tmp_path, args, message):
-    line = one_error_line(run_ddpg(["train", *TINY, *args, f"hydra.run.dir={tmp_path}/r"], tmp_path))
+def test_train_user_errors(ddpg_here, tmp_path, args, message):
+    line = one_error_line(ddpg_here(["train", *TINY, *args, f"hydra.run.dir={tmp_path}/r"]))
     assert message in line
 
 
-def test_unknown_env_option_lists_choices(tmp_path):
-    line = one_error_line(run_ddpg(["train", "env=cartpol"], tmp_path))
+def test_train_user_errors_as_a_subprocess(tmp_path):
+    """The same path end to end once, as the installed console script."""
+    line = one_error_line(run_ddpg(["train", *TINY, "agent.tau=0", f"hydra.run.dir={tmp_path}/r"], tmp_path))
+    assert "agent.tau=0" in line
+
+
+def test_unknown_env_option_lists_choices(ddpg_here, tmp_path):
+    line = one_error_line(ddpg_here(["train", "env=cartpol"]))
     assert "Could not find 'env/cartpol'" in line and "cartpole_swingup" in line
     assert not (tmp_path / "outputs").exists()  # a compose error leaves no run dir
 
 
-def test_failed_start_marks_the_run_dir(tmp_path):
-    one_error_line(run_ddpg(["train", "agent.tau=0", f"hydra.run.dir={tmp_path}/r"], tmp_path))
+def test_failed_start_marks_the_run_dir(ddpg_here, tmp_path):
+    one_error_line(ddpg_here(["train", "agent.tau=0", f"hydra.run.dir={tmp_path}/r"]))
     status = json.loads((tmp_path / "r" / "status.json").read_text())
     assert status["status"] == "failed" and "agent.tau=0" in status["error"]
 
