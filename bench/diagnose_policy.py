@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.config import load_train_config
 from ddpg_cli.envs import make_env
 
 
@@ -31,7 +31,7 @@ def main(paths: list[str]) -> None:
 
 def diagnose(path: str) -> None:
     d = checkpoint.load(path)
-    cfg = OmegaConf.create(d["config"])
+    cfg = load_train_config(d["config"])
     env = make_env(cfg.env, cfg.seed, evaluation=True)
     agent = DDPG(cfg.agent, cfg.network, tuple(d["obs_shape"]), d["act_dim"], torch.device("cpu"))
     agent.load_state_dict(d["agent"])

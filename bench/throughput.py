@@ -166,7 +166,7 @@ def limit_worker(args) -> None:
     from ddpg_cli.agent.ddpg import DDPG
     from ddpg_cli.agent.replay import make_buffer
     from ddpg_cli.cli import conf_dir
-    from ddpg_cli.config import register
+    from ddpg_cli.config import register, typed
     from ddpg_cli.envs import make_env
     from ddpg_cli.runtime import setup_torch
 
@@ -183,6 +183,7 @@ def limit_worker(args) -> None:
                 "buffer.capacity=100000",
             ],
         )
+    cfg = typed(cfg)
     setup_torch(args.threads)
     env = make_env(cfg.env, 0)
     obs_shape, act_dim = env.observation_space.shape, env.action_space.shape[0]

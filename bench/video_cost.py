@@ -46,14 +46,14 @@ def main() -> None:
 
     from ddpg_cli.agent.ddpg import DDPG
     from ddpg_cli.cli import conf_dir
-    from ddpg_cli.config import register
+    from ddpg_cli.config import register, typed
     from ddpg_cli.envs import make_env
     from ddpg_cli.rollout import run_episodes
     from ddpg_cli.video import VideoRecorder, gif_bytes
 
     register()
     with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
-        cfg = compose("train", ["env=cartpole_swingup"])
+        cfg = typed(compose("train", ["env=cartpole_swingup"]))
     torch.set_num_threads(1)
     env = make_env(cfg.env, 0, evaluation=True)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]

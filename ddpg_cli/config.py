@@ -1,21 +1,93 @@
 """Typed schemas for every config group, registered in Hydra's ConfigStore.
 
-Each field is one key of the config tree; the docstring under it is its documentation.
-A wrong key or a value of the wrong type fails at compose time with Hydra's own message.
+Each field is one key of the config tree; the docstring under it is its documentation,
+and its range check sits beside it, in its class's `__post_init__`. A wrong key, a value of
+the wrong type or an unknown kind fails at compose time with Hydra's own message; a value
+out of range fails when the composed config becomes these dataclasses (`typed`), which is
+what every command then uses: `cfg: TrainConfig`, attributes, no defaults repeated.
+`load_train_config` does the same for a config stored by an older version (a checkpoint, a
+run being resumed), filling in the keys it lacks.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
+from enum import StrEnum
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING
 
+from ddpg_cli.errors import UserError
+
+
+def check_range(key: str, value, low, high=None, low_open=False, high_open=False) -> None:
+    """Fail with one line naming `key` if `value` is outside the interval from `low` to `high`."""
+    ok = value > low if low_open else value >= low
+    if high is not None:
+        ok = ok and (value < high if high_open else value <= high)
+    if ok:
+        return
+    if high is None:
+        allowed = f"{'>' if low_open else '>='} {low}"
+    else:
+        allowed = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+    raise UserError(f"{key}={value} is out of range; allowed: {allowed}")
+
+
+def check_choice(key: str, value, allowed: tuple[str, ...]) -> None:
+    """Fail with one line naming `key` if `value` is not one of `allowed`."""
+    if value not in allowed:
+        raise UserError(f"{key}='{value}' is not allowed; choose one of: {', '.join(allowed)}")
+
+
+class Suite(StrEnum):
+    dm_control = "dm_control"
+    gym = "gym"
+
+
+class DecayScope(StrEnum):
+    all = "all"
+    weights = "weights"
+    hidden_weights = "hidden_weights"
+
+
+class Update(StrEnum):
+    autograd = "autograd"
+    fused = "fused"
+    compiled = "compiled"
+
+
+class NetworkKind(StrEnum):
+    mlp = "mlp"
+    conv = "conv"
+
+
+class NoiseKind(StrEnum):
+    ou = "ou"
+    gaussian = "gaussian"
+    none = "none"
+
+
+class BufferKind(StrEnum):
+    uniform = "uniform"
+    prioritized = "prioritized"
+
+
+class Objective(StrEnum):
+    final = "final"
+    best = "best"
+
+
+class WandbMode(StrEnum):
+    online = "online"
+    offline = "offline"
+    disabled = "disabled"
+
 
 @dataclass
 class EnvConfig:
-    suite: str = "dm_control"
+    suite: Suite = Suite.dm_control
     """`dm_control` (domain-task ids) or `gym` (any gymnasium id with a Box action space)."""
     id: str = MISSING
     """The task: `cartpole-swingup` for dm_control, `Pendulum-v1` for gymnasium."""
@@ -34,6 +106,12 @@ class EnvConfig:
     max_episode_steps: int | None = None
     """gymnasium only: override the registered time limit (frames)."""
 
+    def __post_init__(self) -> None:
+        check_range("env.action_repeat", self.action_repeat, low=1)
+        check_range("env.frame_stack", self.frame_stack, low=1)
+        if self.pixels and self.suite != Suite.dm_control:
+            raise UserError("env.pixels=true is supported for dm_control tasks only")
+
 
 @dataclass
 class AgentConfig:
@@ -44,7 +122,7 @@ class AgentConfig:
     critic_weight_decay: float = 1e-2
     """L2 weight decay on the critic (coupled into Adam, as `torch.optim.Adam(weight_decay)`);
     the actor has none."""
-    critic_weight_decay_scope: str = "hidden_weights"
+    critic_weight_decay_scope: DecayScope = DecayScope.hidden_weights
     """Which critic parameters the decay shrinks: `hidden_weights` (the hidden layers' weight
     matrices only, as OpenAI baselines' DDPG; the paper preset), `weights` (every layer's
     weight matrix) or `all` (biases, batch-norm scale and shift and the output layer too).
@@ -63,7 +141,7 @@ class AgentConfig:
     """Gradient updates per agent step once warm-up is over."""
     target_networks: bool = True
     """Keep target copies of actor and critic; false bootstraps from the online networks."""
-    update: str = "fused"
+    update: Update = Update.fused
     """How the update is computed, never what: `fused` (MLP networks only: written out by
     hand, the same arithmetic, ~1.4x faster on a CPU), `autograd` (autograd + torch.optim,
     the reference; what conv networks use) or `compiled` (the autograd update under
@@ -71,10 +149,21 @@ class AgentConfig:
     cudagraphs: bool = False
     """device=cuda: capture replay sampling + the fused update as one CUDA graph."""
 
+    def __post_init__(self) -> None:
+        check_range("agent.actor_lr", self.actor_lr, low=0, low_open=True)
+        check_range("agent.critic_lr", self.critic_lr, low=0, low_open=True)
+        check_range("agent.critic_weight_decay", self.critic_weight_decay, low=0)
+        check_range("agent.reward_scale", self.reward_scale, low=0, low_open=True)
+        check_range("agent.gamma", self.gamma, low=0, high=1, high_open=True)
+        check_range("agent.tau", self.tau, low=0, high=1, low_open=True)
+        check_range("agent.batch_size", self.batch_size, low=0, low_open=True)
+        check_range("agent.warmup_steps", self.warmup_steps, low=0)
+        check_range("agent.updates_per_step", self.updates_per_step, low=0)
+
 
 @dataclass
 class NetworkConfig:
-    kind: str = "mlp"
+    kind: NetworkKind = NetworkKind.mlp
     """`mlp` for state observations, `conv` for pixels."""
     hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
     """Units of the hidden layers; the action enters the critic at the second."""
@@ -87,10 +176,17 @@ class NetworkConfig:
     conv_layers: int = 3
     """conv only: conv layers (3x3, stride 2, no pooling)."""
 
+    def __post_init__(self) -> None:
+        if len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1:
+            raise UserError(
+                "network.hidden_sizes needs at least two positive sizes "
+                f"(the action enters the critic's 2nd layer), got {list(self.hidden_sizes)}"
+            )
+
 
 @dataclass
 class NoiseConfig:
-    kind: str = "ou"
+    kind: NoiseKind = NoiseKind.ou
     """`ou` (Ornstein-Uhlenbeck), `gaussian` or `none`."""
     theta: float = 0.15
     """OU mean reversion rate."""
@@ -101,10 +197,13 @@ class NoiseConfig:
     dt: float = 1.0
     """OU time step."""
 
+    def __post_init__(self) -> None:
+        check_range("noise.sigma", self.sigma, low=0)
+
 
 @dataclass
 class BufferConfig:
-    kind: str = "uniform"
+    kind: BufferKind = BufferKind.uniform
     """`uniform`: a preallocated ring buffer sampled uniformly; `prioritized`: the same
     storage sampled proportionally to |TD error| (a sum tree)."""
     capacity: int = 1_000_000
@@ -118,13 +217,23 @@ class BufferConfig:
     eps: float = 1e-6
     """prioritized: priority = |TD error| + eps, so no transition is never sampled."""
 
+    def __post_init__(self) -> None:
+        check_range("buffer.capacity", self.capacity, low=0, low_open=True)
+        check_range("buffer.n_step", self.n_step, low=1)
+        check_range("buffer.alpha", self.alpha, low=0)
+        check_range("buffer.beta0", self.beta0, low=0, high=1)
+        check_range("buffer.eps", self.eps, low=0, low_open=True)
+
 
 @dataclass
 class TrainLoopConfig:
     steps: int = 1_000_000
     """Environment frames to train for (with action repeat k, one agent step is k frames)."""
-    objective: str = "final"
+    objective: Objective = Objective.final
     """What the run returns to a sweeper: the `final` or the `best` eval return."""
+
+    def __post_init__(self) -> None:
+        check_range("train.steps", self.steps, low=0, low_open=True)
 
 
 @dataclass
@@ -139,6 +248,11 @@ class EvalConfig:
     video_size: int = 256
     """Video frames are video_size x video_size."""
 
+    def __post_init__(self) -> None:
+        check_range("eval.every", self.every, low=0, low_open=True)
+        check_range("eval.episodes", self.episodes, low=0, low_open=True)
+        check_range("eval.video_size", self.video_size, low=16)
+
 
 @dataclass
 class CheckpointConfig:
@@ -146,6 +260,9 @@ class CheckpointConfig:
     """Write checkpoints/last.pt every this many frames (at the next episode end) and at the end."""
     buffer: bool = True
     """Save the replay buffer with last.pt (as .npz arrays) so a resume continues exactly."""
+
+    def __post_init__(self) -> None:
+        check_range("checkpoint.every", self.every, low=0, low_open=True)
 
 
 @dataclass
@@ -164,9 +281,20 @@ class LoggerConfig:
     """W&B group; null: the sweep directory for a `-m` sweep, none for a single run."""
     wandb_tags: list[str] = field(default_factory=list)
     """W&B tags, e.g. `logger.wandb_tags=[paper,balance]`."""
-    wandb_mode: str = "online"
+    wandb_mode: WandbMode = WandbMode.online
     """`online`, `offline` (written under the run directory; `wandb sync` it later) or
     `disabled`."""
+
+    def __post_init__(self) -> None:
+        if not self.wandb:
+            return
+        try:
+            import wandb  # noqa: F401
+        except ImportError:
+            raise UserError(
+                "logger.wandb=true needs the wandb package: pip install 'ddpg[wandb]', "
+                "or run with logger.wandb=false"
+            ) from None
 
 
 @dataclass
@@ -188,6 +316,14 @@ class TrainConfig:
     """torch.set_num_threads for this run (one core is fastest for 400-300 nets at batch 64)."""
     resume: str | None = None
     """A run directory to continue from its checkpoints/last.pt, with its own config."""
+
+    def __post_init__(self) -> None:
+        """What involves more than one group."""
+        if self.agent.update == Update.fused and self.network.kind != NetworkKind.mlp:
+            raise UserError(
+                f"agent.update=fused is written for MLP networks, not network.kind={self.network.kind}; "
+                "use agent.update=autograd or agent.update=compiled"
+            )
 
 
 @dataclass
@@ -289,7 +425,74 @@ def unknown_keys(cfg: Any, prefix: str = "") -> list[tuple[str, list[str]]]:
 
 
 def to_dict(cfg: Any) -> dict:
-    """A plain, resolved dict of a config (what checkpoints store)."""
+    """A plain, resolved dict of a config, a DictConfig or a typed one (what checkpoints and
+    W&B store: kinds as their names)."""
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    node = OmegaConf.structured(cfg) if is_dataclass(cfg) else cfg
+    return OmegaConf.to_container(node, resolve=True, enum_to_str=True)  # type: ignore[return-value]
+
+
+def typed(cfg: Any) -> TrainConfig:
+    """The composed train config as TrainConfig: every key checked (unknown keys added with
+    `+`, ranges, what spans groups). A typed config is returned as it is; any other (a
+    stored one) goes through `load_train_config`."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, TrainConfig):
+        return cfg
+    if not isinstance(cfg, DictConfig) or OmegaConf.get_type(cfg) is not TrainConfig:
+        return load_train_config(cfg)
+    check_known_keys(cfg)
+    out = OmegaConf.to_object(cfg)
+    assert isinstance(out, TrainConfig)
+    return out
+
+
+LEGACY_AGENT_KEYS = ("fused", "compile")
+"""Agent keys of configs from before `agent.update`, which names the same choice."""
+
+
+def load_train_config(stored: Any) -> TrainConfig:
+    """A stored train config (a checkpoint's dict, a run's .hydra/config.yaml) as TrainConfig,
+    keys it lacks filled with their defaults. What older versions named otherwise is
+    carried over: agent.fused / agent.compile become agent.update; a config without
+    agent.critic_weight_decay_scope decayed every critic parameter (`all`)."""
+    from omegaconf import OmegaConf
+
+    if not isinstance(stored, dict):
+        stored = OmegaConf.to_container(OmegaConf.create(stored), resolve=True)
+    assert isinstance(stored, dict)
+    data = {k: (dict(v) if isinstance(v, dict) else v) for k, v in stored.items()}
+    agent = data.setdefault("agent", {})
+    if "update" not in agent:
+        net_kind = data.get("network", {}).get("kind", "mlp")
+        if agent.get("compile", False):
+            agent["update"] = "compiled"
+        else:
+            agent["update"] = "fused" if agent.get("fused", True) and net_kind == "mlp" else "autograd"
+    agent.setdefault("critic_weight_decay_scope", "all")
+    for key in LEGACY_AGENT_KEYS:
+        agent.pop(key, None)
+    schema = OmegaConf.structured(TrainConfig)
+    try:
+        merged = OmegaConf.merge(schema, data)
+    except Exception as err:
+        from ddpg_cli.errors import first_line
+
+        raise UserError(f"this stored config does not fit this version of ddpg: {first_line(err)}") from None
+    return typed(merged)
+
+
+def check_known_keys(cfg) -> None:
+    """Refuse, in one line, a key the schema does not have (e.g. `+agent.no_such_key=3`)."""
+    import difflib
+
+    found = unknown_keys(cfg)
+    if found:
+        name, fields = found[0]
+        close = difflib.get_close_matches(name.rsplit(".", 1)[-1], fields, n=3)
+        hint = f"; did you mean {', '.join(close)}?" if close else ""
+        raise UserError(
+            f"unknown config key '{name}' (a '+' override added it; the schema has no such key){hint}"
+        )

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import cast
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import OmegaConf
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG
+from ddpg_cli.config import TrainConfig, load_train_config
 from ddpg_cli.envs import make_env
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, summary_table
@@ -19,13 +21,14 @@ from ddpg_cli.runtime import resolve_device, seed_everything, setup_torch
 from ddpg_cli.video import VideoRecorder
 
 
-def stored_config(data: dict, env_overrides) -> DictConfig:
-    """The training config from the checkpoint with the non-null `env.*` overrides applied."""
-    cfg = OmegaConf.create(data["config"])
+def stored_config(data: dict, env_overrides) -> TrainConfig:
+    """The training config from the checkpoint (keys it lacks at their defaults) with the
+    non-null `env.*` overrides applied, typed and checked."""
+    stored = copy.deepcopy(data["config"])
     for key, value in cast(dict, OmegaConf.to_container(env_overrides)).items():
         if value is not None:
-            cfg.env[key] = value
-    return cfg
+            stored["env"][key] = value
+    return load_train_config(stored)
 
 
 def check_shapes(data: dict, env) -> None:
@@ -91,4 +94,4 @@ def evaluate(cfg, run_dir: Path) -> float:
             },
         )
     )
-    return result["mean"]
+    return float(np.mean(returns))

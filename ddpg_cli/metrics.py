@@ -19,6 +19,8 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from ddpg_cli.config import LoggerConfig
+
 CSV_COLUMNS = [
     "step",
     "kind",
@@ -109,7 +111,7 @@ class WandbSink:
 
     STATE = "wandb.json"
 
-    def __init__(self, run_dir: Path, logger_cfg, config: dict) -> None:
+    def __init__(self, run_dir: Path, logger_cfg: LoggerConfig, config: dict) -> None:
         import wandb
 
         from ddpg_cli.errors import UserError, first_line
@@ -117,14 +119,14 @@ class WandbSink:
         state_path = run_dir / self.STATE
         state = json.loads(state_path.read_text()) if state_path.is_file() else {}
         run_id = state.get("id") or uuid.uuid4().hex[:8]
-        group = state.get("group", logger_cfg.get("wandb_group"))
-        mode = str(logger_cfg.get("wandb_mode", "online"))
+        group = state.get("group", logger_cfg.wandb_group)
+        mode = str(logger_cfg.wandb_mode)
         try:
             self.run = wandb.init(
-                project=str(logger_cfg.get("wandb_project", "ddpg")),
-                entity=logger_cfg.get("wandb_entity"),
+                project=logger_cfg.wandb_project,
+                entity=logger_cfg.wandb_entity,
                 group=group,
-                tags=[str(t) for t in logger_cfg.get("wandb_tags", [])],
+                tags=[str(t) for t in logger_cfg.wandb_tags],
                 name=run_dir.name,
                 id=run_id,
                 resume="allow",
@@ -160,12 +162,16 @@ class Metrics:
     `logger` says. `config` is the resolved config W&B records."""
 
     def __init__(
-        self, run_dir: Path, logger_cfg, purge_step: int | None = None, config: dict | None = None
+        self,
+        run_dir: Path,
+        logger_cfg: LoggerConfig,
+        purge_step: int | None = None,
+        config: dict | None = None,
     ) -> None:
         self.sinks: list[Any] = [CSVSink(run_dir / "metrics.csv")]
-        if logger_cfg.get("tensorboard", False):
+        if logger_cfg.tensorboard:
             self.sinks.append(TensorBoardSink(run_dir / "tb", purge_step))
-        if logger_cfg.get("wandb", False):
+        if logger_cfg.wandb:
             self.sinks.append(WandbSink(run_dir, logger_cfg, config or {}))
 
     def _each(self, method: str, *args) -> None:

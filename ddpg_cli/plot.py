@@ -53,10 +53,13 @@ def group_key(run: Run, keys: list[str]) -> str:
 
 def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
     """Mean return of uniform random actions in [-1, 1] (state observations)."""
+    from ddpg_cli.config import EnvConfig
     from ddpg_cli.envs import make_env
     from ddpg_cli.rollout import run_episodes
 
-    cfg = OmegaConf.merge(env_cfg, {"pixels": False, "seed": None})
+    merged = OmegaConf.merge(OmegaConf.structured(EnvConfig), env_cfg, {"pixels": False, "seed": None})
+    cfg = OmegaConf.to_object(merged)
+    assert isinstance(cfg, EnvConfig)
     env = make_env(cfg, run_seed=seed)
     rng = np.random.default_rng(seed)
     shape = env.action_space.shape

@@ -266,7 +266,9 @@ def resume_config(cfg, overrides: list[str]):
             )
         OmegaConf.update(stored, key, OmegaConf.select(cfg, key))
     stored.resume = str(run_dir)
-    return stored
+    from ddpg_cli.config import load_train_config
+
+    return load_train_config(stored)
 
 
 def write_status(run_dir: Path, status: str, **fields) -> None:

@@ -24,12 +24,13 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import DictConfig
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG, STATS
 from ddpg_cli.agent.noise import make_noise
 from ddpg_cli.agent.replay import make_buffer
-from ddpg_cli.config import to_dict
+from ddpg_cli.config import TrainConfig, to_dict
 from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
 from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
@@ -140,9 +141,8 @@ class StopRequest:
 
 
 class Trainer:
-    def __init__(self, cfg, run_dir: Path) -> None:
-        validate_train(cfg)
-        self.cfg = cfg
+    def __init__(self, cfg: TrainConfig | DictConfig, run_dir: Path) -> None:
+        self.cfg = cfg = validate_train(cfg)
         self.run_dir = Path(run_dir)
         setup_torch(cfg.threads)
         self.device = resolve_device(cfg.device)
@@ -179,7 +179,7 @@ class Trainer:
         self.updates_per_step = int(cfg.agent.updates_per_step)
         self.can_update_after = max(self.warmup_steps, self.batch_size)
         self.graphed = None
-        if cfg.agent.get("cudagraphs", False):
+        if cfg.agent.cudagraphs:
             if not (self.device_replay and self.agent.update_kind == "fused"):
                 raise UserError(
                     "agent.cudagraphs=true needs device=cuda, MLP networks with "
@@ -238,7 +238,7 @@ class Trainer:
         videos/eval-<frame>.mp4 and sent to the metrics sinks."""
         episodes = int(self.cfg.eval.episodes)
         returns = []
-        if self.cfg.eval.get("video", False):
+        if self.cfg.eval.video:
             t0 = time.perf_counter()
             recorder = VideoRecorder(int(self.cfg.eval.video_size))
             returns += run_episodes(self.agent.act, self.eval_env, 1, frame_hook=recorder)
@@ -470,7 +470,7 @@ class Trainer:
             "best eval return": self.best_eval,
             "checkpoint": str(self.ckpt_dir / "last.pt"),
         }
-        if self.cfg.eval.get("video", False):
+        if self.cfg.eval.video:
             rows["eval videos"] = f"{self.run_dir / 'videos'} ({self.video_time:.1f} s recording)"
         console.print(summary_table(f"ddpg train: {self.cfg.env.id}", rows))
         if self.stop.signum:

@@ -169,8 +169,9 @@ OBS, ACT = 5, 2
 def agent_for(*overrides: str):
     """The agent `ddpg train OVERRIDES` would build, for OBS-dim states and ACT-dim actions."""
     from ddpg_cli.agent.ddpg import DDPG
+    from ddpg_cli.config import typed
 
-    cfg = compose(list(overrides))
+    cfg = typed(compose(list(overrides)))
     torch.manual_seed(0)
     return DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu"))
 

@@ -273,11 +273,13 @@ def _is_bn(name: str) -> bool:
 
 
 def test_decay_scope_is_range_checked():
+    from ddpg_cli.cli import check_composes
     from ddpg_cli.errors import UserError
     from ddpg_cli.runtime import validate_train
 
-    with pytest.raises(UserError, match="critic_weight_decay_scope"):
-        validate_train(compose(["agent.critic_weight_decay_scope=biases"]))
+    # a kind: refused as the config composes, naming the choices
+    with pytest.raises(UserError, match=r"scope=biases .*expected one of \[all, weights, hidden_weights\]"):
+        check_composes("train", ["agent.critic_weight_decay_scope=biases"])
     with pytest.raises(UserError, match="reward_scale"):
         validate_train(compose(["agent.reward_scale=0"]))
 
@@ -353,25 +355,28 @@ def test_each_variant_builds_a_different_agent(variant, has_bn, has_targets):
 
 # ---- agent.update: which implementation ---------------------------------------------------
 def test_agent_update_names_the_implementation_and_refuses_what_cannot_run():
-    from omegaconf import OmegaConf
-
-    from ddpg_cli.agent.update import update_kind
+    from ddpg_cli.cli import check_composes
+    from ddpg_cli.config import load_train_config, to_dict
     from ddpg_cli.errors import UserError
     from ddpg_cli.runtime import validate_train
 
     assert agent_for().update_kind == "fused"  # the default for MLP networks
-    cfg = compose(["variant=pixels"])
-    validate_train(cfg)
-    assert update_kind(cfg.agent, cfg.network.kind) == "autograd"  # what pixels set
+    assert validate_train(compose(["variant=pixels"])).agent.update == "autograd"  # what pixels set
     with pytest.raises(UserError, match="agent.update=fused is written for MLP networks"):
         validate_train(compose(["variant=pixels", "agent.update=fused"]))
-    with pytest.raises(UserError, match="agent.update=jit is not one of autograd, fused, compiled"):
-        validate_train(compose(["agent.update=jit"]))
+    with pytest.raises(UserError, match=r"expected one of \[autograd, fused, compiled\]"):
+        check_composes("train", ["agent.update=jit"])
     # configs from before agent.update (checkpoints, runs being resumed) name it the old way
-    assert update_kind(OmegaConf.create({"fused": False}), "mlp") == "autograd"
-    assert update_kind(OmegaConf.create({"fused": True, "compile": True}), "mlp") == "compiled"
-    assert update_kind(OmegaConf.create({"fused": True}), "conv") == "autograd"
-    assert update_kind(OmegaConf.create({}), "mlp") == "fused"
+    old = to_dict(compose(["env=pendulum"]))
+    del old["agent"]["update"]
+    for legacy, net, expect in (
+        ({"fused": False}, "mlp", "autograd"),
+        ({"fused": True, "compile": True}, "mlp", "compiled"),
+        ({"fused": True}, "conv", "autograd"),
+        ({}, "mlp", "fused"),
+    ):
+        stored = {**old, "agent": {**old["agent"], **legacy}, "network": {**old["network"], "kind": net}}
+        assert load_train_config(stored).agent.update == expect
 
 
 @pytest.mark.parametrize("first, then", [("fused", "autograd"), ("autograd", "fused")])

@@ -165,3 +165,38 @@ def test_tuned_preset_differs_from_the_paper_only_where_the_readme_says():
         assert documented[key] == str(value).replace("'", ""), key
     for key, paper_value, _ in rows:
         assert paper_value.strip() == str(paper[key]).replace("'", ""), key
+
+
+def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in():
+    from ddpg_cli.config import AgentConfig, TrainConfig, load_train_config, to_dict
+
+    old = to_dict(compose(["env=pendulum", "agent.tau=0.01"]))
+    # keys this version added since: gone from the stored config, as in an old checkpoint
+    for group, key in (("agent", "critic_weight_decay_scope"), ("agent", "update"), ("eval", "video")):
+        del old[group][key]
+    old["logger"] = {"tensorboard": False, "progress": True}
+    old["agent"]["fused"] = False
+    cfg = load_train_config(old)
+    assert isinstance(cfg, TrainConfig) and isinstance(cfg.agent, AgentConfig)
+    assert cfg.agent.tau == 0.01 and cfg.env.id == "Pendulum-v1"  # what it stored
+    assert cfg.agent.update == "autograd"  # agent.fused=false, as it was called then
+    assert cfg.agent.critic_weight_decay_scope == "all"  # what it was trained with
+    assert cfg.eval.video is False and cfg.logger.wandb is False  # defaults filled in
+    assert cfg.logger.tensorboard is False
+    assert to_dict(cfg)["agent"]["update"] == "autograd"  # saved again as plain strings
+
+
+def test_typed_config_checks_each_key_beside_its_field():
+    from ddpg_cli.config import typed
+    from ddpg_cli.errors import UserError
+
+    cfg = typed(compose(["env=pendulum"]))
+    assert cfg.agent.update == "fused" and cfg.noise.kind == "ou" and cfg.train.steps > 0
+    for override, message in (
+        ("agent.tau=0", "agent.tau=0.0 is out of range"),
+        ("buffer.beta0=2", "buffer.beta0=2.0 is out of range"),
+        ("network.hidden_sizes=[64]", "network.hidden_sizes needs at least two"),
+        ("eval.episodes=0", "eval.episodes=0 is out of range"),
+    ):
+        with pytest.raises(UserError, match=message):
+            typed(compose(["env=pendulum", override]))

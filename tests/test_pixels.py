@@ -17,7 +17,9 @@ from tests.conftest import compose, run_ddpg
 
 
 def pixel_cfg(*overrides: str):
-    return compose(["variant=pixels", *overrides])
+    from ddpg_cli.config import typed
+
+    return typed(compose(["variant=pixels", *overrides]))
 
 
 def test_pixel_observations_are_stacked_uint8_renders():

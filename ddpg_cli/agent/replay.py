@@ -490,7 +490,7 @@ def make_buffer(
     if kind not in ("uniform", "prioritized"):
         raise ValueError(f"unknown buffer.kind '{kind}'")
     capacity = int(buffer_cfg.capacity)
-    n_step = int(buffer_cfg.get("n_step", 1))
+    n_step = int(buffer_cfg.n_step)
     prio = None
     if kind == "prioritized":
         prio = Prioritized(capacity, float(buffer_cfg.alpha), float(buffer_cfg.beta0), float(buffer_cfg.eps))

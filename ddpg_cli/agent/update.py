@@ -30,15 +30,13 @@ UPDATES = ("autograd", "fused", "compiled")
 
 
 def update_kind(agent_cfg, net_kind: str) -> str:
-    """The implementation `agent.update` names; configs from before that key (checkpoints,
-    runs being resumed) name it with agent.fused / agent.compile. A combination that cannot
-    run is refused in one line."""
-    if "update" in agent_cfg:
-        kind = str(agent_cfg["update"])  # not .update: a DictConfig's dict method
-    elif agent_cfg.get("compile", False):
-        kind = "compiled"
-    else:
-        kind = "fused" if agent_cfg.get("fused", True) and net_kind == "mlp" else "autograd"
+    """The implementation `agent.update` names (configs from before that key name it with
+    agent.fused / agent.compile: config.load_train_config carries that over). A combination
+    that cannot run is refused in one line."""
+    kind = agent_cfg.update
+    if callable(kind):  # a DictConfig's own .update method: the config was never typed
+        raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
+    kind = str(kind)
     if kind not in UPDATES:
         raise UserError(f"agent.update={kind} is not one of {', '.join(UPDATES)}")
     if kind == "fused" and net_kind != "mlp":
@@ -85,8 +83,8 @@ class Settings:
             actor_lr=float(agent_cfg.actor_lr),
             critic_lr=float(agent_cfg.critic_lr),
             weight_decay=float(agent_cfg.critic_weight_decay),
-            decay_scope=str(agent_cfg.get("critic_weight_decay_scope", "all")),
-            reward_scale=float(agent_cfg.get("reward_scale", 1.0)),
+            decay_scope=str(agent_cfg.critic_weight_decay_scope),
+            reward_scale=float(agent_cfg.reward_scale),
         )
 
 

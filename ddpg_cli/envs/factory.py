@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ddpg_cli.config import EnvConfig
 from ddpg_cli.envs.dmc import DMCEnv, fast_render_settings, rescale_action
 from ddpg_cli.errors import UserError
 
@@ -135,8 +136,9 @@ def make_gym_env(env_cfg, seed: int) -> gym.Env:
     return env
 
 
-def make_env(env_cfg, run_seed: int, evaluation: bool = False) -> gym.Env:
-    """The env of `env_cfg`, seeded from the run seed; eval envs get a disjoint seed."""
+def make_env(env_cfg: EnvConfig, run_seed: int, evaluation: bool = False) -> gym.Env:
+    """The env of `env_cfg` (checked by EnvConfig), seeded from the run seed; eval envs get
+    a disjoint seed."""
     seed = env_seed(env_cfg, run_seed, evaluation)
     if env_cfg.suite == "dm_control":
         env: gym.Env = DMCEnv(
@@ -146,14 +148,8 @@ def make_env(env_cfg, run_seed: int, evaluation: bool = False) -> gym.Env:
             image_size=env_cfg.image_size,
             camera_id=env_cfg.camera_id,
         )
-    elif env_cfg.suite == "gym":
-        if env_cfg.pixels:
-            raise UserError("env.pixels=true is supported for dm_control tasks only")
-        env = make_gym_env(env_cfg, seed)
     else:
-        raise UserError(f"unknown env.suite '{env_cfg.suite}'; choose dm_control or gym")
-    if env_cfg.action_repeat < 1:
-        raise UserError(f"env.action_repeat must be >= 1, got {env_cfg.action_repeat}")
+        env = make_gym_env(env_cfg, seed)
     if env_cfg.action_repeat > 1:
         env = ActionRepeat(env, env_cfg.action_repeat)
     if env_cfg.pixels:
