@@ -9,7 +9,9 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
 
 The record keeps each run's rows (without the timing columns), so a difference is shown as
-the first row that differs.
+the first row that differs. Rows are read by column name into one fixed order, so renamed
+columns compare as the same (`step` is `frame`; an eval row's episode count, once in
+`length`, is `episodes`).
 """
 
 from __future__ import annotations
@@ -25,17 +27,18 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "bench" / "results" / "behaviour.json"
-TIMING = ("wall_time", "sps")
+FIELDS = ("frame", "kind", "episode", "episodes", "return", "length", "critic_loss", "actor_loss", "q_mean")
+"""What is compared, in this order (wall_time and sps left out)."""
 COMMON = ["logger.progress=false", "logger.tensorboard=false", "eval.episodes=2", "seed=3"]
 CONFIGS: dict[str, list[list[str]]] = {
-    "paper": [["env=cartpole_balance", "train.steps=4500", "eval.every=1500", "checkpoint.every=1500"]],
+    "paper": [["env=cartpole_balance", "train.frames=4500", "eval.every=1500", "checkpoint.every=1500"]],
     "tuned_per_nstep": [
-        ["preset=tuned", "env=pendulum", "buffer=prioritized", "buffer.n_step=3", "agent.warmup_steps=1000"]
-        + ["train.steps=3000", "eval.every=1000", "checkpoint.every=1000"]
+        ["preset=tuned", "env=pendulum", "buffer=prioritized", "buffer.n_step=3", "agent.warmup_frames=1000"]
+        + ["train.frames=3000", "eval.every=1000", "checkpoint.every=1000"]
     ],
     "resumed": [
-        ["env=pendulum", "train.steps=2000", "eval.every=500", "checkpoint.every=1000"],
-        ["resume={run}", "train.steps=4000"],
+        ["env=pendulum", "train.frames=2000", "eval.every=500", "checkpoint.every=1000"],
+        ["resume={run}", "train.frames=4000"],
     ],
 }
 
@@ -58,7 +61,16 @@ def rows_of(name: str, steps: list[list[str]], tmp: Path) -> list[list[str]]:
             raise SystemExit(f"{name}: ddpg train {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
     with (run / "metrics.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
-    return [[r[k] for k in r if k not in TIMING] for r in rows]
+    return [[canonical(r).get(k, "") for k in FIELDS] for r in rows]
+
+
+def canonical(row: dict[str, str]) -> dict[str, str]:
+    row = dict(row)
+    if "step" in row:
+        row["frame"] = row.pop("step")
+    if row.get("kind") == "eval" and "episodes" not in row:
+        row["episodes"], row["length"] = row.get("length", ""), ""
+    return row
 
 
 def main() -> None:

@@ -89,7 +89,7 @@ def main() -> None:
         f"preset={args.preset}",
         f"env={','.join(tasks)}",
         f"seed={','.join(str(s) for s in range(args.seeds))}",
-        f"train.steps={args.steps}",
+        f"train.frames={args.steps}",
         f"eval.every={args.eval_every}",
         f"eval.episodes={args.episodes}",
         f"checkpoint.every={args.steps}",

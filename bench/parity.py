@@ -62,7 +62,7 @@ def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple
             "train",
             f"env={env}",
             f"seed={seed}",
-            f"train.steps={frames}",
+            f"train.frames={frames}",
             f"eval.every={every}",
             "eval.episodes=10",
             "network.batch_norm=false",
@@ -73,7 +73,7 @@ def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple
             "noise=gaussian",
             f"noise.sigma={SIGMA}",
             f"agent.batch_size={BATCH}",
-            f"agent.warmup_steps={WARMUP}",
+            f"agent.warmup_frames={WARMUP}",
             "env.action_repeat=1",
             "threads=1",
             "device=cpu",
@@ -87,7 +87,11 @@ def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
         with open(Path(tmp) / "metrics.csv", newline="") as f:
-            return [(int(r["step"]), float(r["return"])) for r in csv.DictReader(f) if r["kind"] == "eval"]
+            return [
+                (int(r.get("frame") or r["step"]), float(r["return"]))
+                for r in csv.DictReader(f)
+                if r["kind"] == "eval"
+            ]
 
 
 def sb3(task: str, seed: int, frames: int, every: int) -> list[tuple[int, float]]:

@@ -61,8 +61,8 @@ def run_ours(row: dict, steps: int, threads: int) -> float:
             str(Path(sys.executable).parent / "ddpg"),
             "train",
             f"env={row['env']}",
-            f"train.steps={end}",
-            f"agent.warmup_steps={WARMUP}",
+            f"train.frames={end}",
+            f"agent.warmup_frames={WARMUP}",
             f"agent.batch_size={row['batch']}",
             f"network.hidden_sizes=[{row['hidden']}]",
             f"network.batch_norm={str(row['bn']).lower()}",
@@ -81,7 +81,11 @@ def run_ours(row: dict, steps: int, threads: int) -> float:
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
         with open(Path(tmp) / "metrics.csv", newline="") as f:
-            at = {int(r["step"]): float(r["wall_time"]) for r in csv.DictReader(f) if r["kind"] == "train"}
+            at = {
+                int(r.get("frame") or r["step"]): float(r["wall_time"])
+                for r in csv.DictReader(f)
+                if r["kind"] == "train"
+            }
     return (end - start) / (at[end] - at[start])
 
 

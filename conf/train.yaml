@@ -16,7 +16,7 @@ threads: 1
 resume: null
 
 train:
-  steps: 1000000
+  frames: 1000000
   objective: final
 eval:
   every: 10000

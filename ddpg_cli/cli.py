@@ -125,7 +125,7 @@ commands:
 {commands}
 
 Each command takes Hydra overrides and flags, e.g.
-  ddpg train env=pendulum seed=3 train.steps=50000
+  ddpg train env=pendulum seed=3 train.frames=50000
   ddpg train -m agent.tau=0.001,0.01 noise=ou,gaussian seed=0,1,2
   ddpg train --help            the command's config groups and options
   ddpg train --cfg job         the composed config, without running
@@ -302,6 +302,11 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         if command == "train":
+            from ddpg_cli.config import renamed_hint
+
+            hint = renamed_hint(args)
+            if hint:
+                raise UserError(hint)
             args = resume_args(args)
         check_composes(command, args)
     except UserError as err:

@@ -135,8 +135,9 @@ class AgentConfig:
     """Soft target update rate: target <- tau * online + (1 - tau) * target."""
     batch_size: int = 64
     """Minibatch size of each update."""
-    warmup_steps: int = 1000
-    """Frames of uniform random actions before the actor acts and updates start."""
+    warmup_frames: int = 1000
+    """Frames of uniform random actions before the actor acts and updates start (called
+    agent.warmup_steps before)."""
     updates_per_step: int = 1
     """Gradient updates per agent step once warm-up is over."""
     target_networks: bool = True
@@ -157,7 +158,7 @@ class AgentConfig:
         check_range("agent.gamma", self.gamma, low=0, high=1, high_open=True)
         check_range("agent.tau", self.tau, low=0, high=1, low_open=True)
         check_range("agent.batch_size", self.batch_size, low=0, low_open=True)
-        check_range("agent.warmup_steps", self.warmup_steps, low=0)
+        check_range("agent.warmup_frames", self.warmup_frames, low=0)
         check_range("agent.updates_per_step", self.updates_per_step, low=0)
 
 
@@ -227,13 +228,14 @@ class BufferConfig:
 
 @dataclass
 class TrainLoopConfig:
-    steps: int = 1_000_000
-    """Environment frames to train for (with action repeat k, one agent step is k frames)."""
+    frames: int = 1_000_000
+    """Environment frames to train for (with action repeat k, one agent step is k frames).
+    Called train.steps before: that name is refused with this one as the hint."""
     objective: Objective = Objective.final
     """What the run returns to a sweeper: the `final` or the `best` eval return."""
 
     def __post_init__(self) -> None:
-        check_range("train.steps", self.steps, low=0, low_open=True)
+        check_range("train.frames", self.frames, low=0, low_open=True)
 
 
 @dataclass
@@ -449,6 +451,24 @@ def typed(cfg: Any) -> TrainConfig:
     return out
 
 
+RENAMED = {
+    ("train", "steps"): ("train", "frames"),
+    ("agent", "warmup_steps"): ("agent", "warmup_frames"),
+}
+"""Keys renamed to say that they count frames: old name -> new name."""
+
+
+def renamed_hint(args: list[str]) -> str | None:
+    """The one line for an override that uses a renamed key (`train.steps=...`), else None."""
+    for arg in args:
+        key = arg.lstrip("+~").split("=", 1)[0]
+        group, _, name = key.rpartition(".")
+        if (group, name) in RENAMED:
+            new = ".".join(RENAMED[(group, name)])
+            return f"{key} is now {new} (it counts environment frames): use {new}={arg.split('=', 1)[-1]}"
+    return None
+
+
 LEGACY_AGENT_KEYS = ("fused", "compile")
 """Agent keys of configs from before `agent.update`, which names the same choice."""
 
@@ -472,6 +492,10 @@ def load_train_config(stored: Any) -> TrainConfig:
         else:
             agent["update"] = "fused" if agent.get("fused", True) and net_kind == "mlp" else "autograd"
     agent.setdefault("critic_weight_decay_scope", "all")
+    for (group, old), (_, new) in RENAMED.items():
+        section = data.get(group)
+        if isinstance(section, dict) and old in section:
+            section.setdefault(new, section.pop(old))
     for key in LEGACY_AGENT_KEYS:
         agent.pop(key, None)
     schema = OmegaConf.structured(TrainConfig)

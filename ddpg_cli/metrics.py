@@ -22,9 +22,10 @@ from rich.table import Table
 from ddpg_cli.config import LoggerConfig
 
 CSV_COLUMNS = [
-    "step",
+    "frame",
     "kind",
     "episode",
+    "episodes",
     "wall_time",
     "return",
     "length",
@@ -45,12 +46,36 @@ def _fmt(value: Any) -> Any:
     return value
 
 
+def upgrade_csv(path: Path) -> None:
+    """A metrics.csv written before the `frame` and `episodes` columns (a run being resumed),
+    rewritten in today's columns: `step` is `frame`; an eval row's `length` (its number of
+    episodes) is `episodes`."""
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if reader.fieldnames == CSV_COLUMNS:
+            return
+        rows = list(reader)
+    for row in rows:
+        if "step" in row:
+            row["frame"] = row.pop("step")
+        if row.get("kind") == "eval" and "episodes" not in row:
+            row["episodes"], row["length"] = row.get("length", ""), ""
+    tmp = path.with_suffix(".csv.tmp")
+    with tmp.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
 class CSVSink:
     """metrics.csv: one row per train episode (kind=train) and per evaluation (kind=eval)."""
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
         new = not self.path.exists() or self.path.stat().st_size == 0
+        if not new:
+            upgrade_csv(self.path)
         self._file = self.path.open("a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=CSV_COLUMNS, extrasaction="ignore")
         if new:
@@ -65,7 +90,7 @@ class CSVSink:
         self._file.close()
 
 
-SCALARS = ("return", "length", "critic_loss", "actor_loss", "q_mean", "sps")
+SCALARS = ("return", "length", "episodes", "critic_loss", "actor_loss", "q_mean", "sps")
 """The columns the tracking sinks log, as `<kind>/<column>` against the frame."""
 
 
@@ -83,7 +108,7 @@ class TensorBoardSink:
 
     def write(self, row: dict[str, Any]) -> None:
         for tag, value in scalars(row).items():
-            self._writer.add_scalar(tag, value, int(row["step"]))
+            self._writer.add_scalar(tag, value, int(row["frame"]))
 
     def video(self, tag: str, path: Path, frames: list, fps: int, step: int) -> None:
         """An animated GIF in the images tab (torch's add_video needs moviepy)."""
@@ -146,7 +171,7 @@ class WandbSink:
         self.run.define_metric("*", step_metric="frame")
 
     def write(self, row: dict[str, Any]) -> None:
-        self.run.log({"frame": int(row["step"]), **scalars(row)})
+        self.run.log({"frame": int(row["frame"]), **scalars(row)})
 
     def video(self, tag: str, path: Path, frames: list, fps: int, step: int) -> None:
         import wandb

@@ -123,6 +123,11 @@ def _alive(pid: int) -> bool:
     return True
 
 
+def row_frame(row: dict[str, str]) -> int:
+    """A metrics.csv row's frame count: the `frame` column (`step` in runs from before)."""
+    return int(row["frame"] if "frame" in row else row["step"])
+
+
 def status_of(path: Path) -> str:
     """done, failed, running, or crashed (said running, but its process on this host is gone)."""
     file = path / "status.json"
@@ -146,10 +151,10 @@ def _metrics(path: Path) -> tuple[list[tuple[int, float]], int, float]:
         return [], 0, 0.0
     evals, frames, wall = [], 0, 0.0
     for row in read_csv(file):
-        frames = max(frames, int(row["step"]))
+        frames = max(frames, row_frame(row))
         wall = max(wall, float(row["wall_time"] or 0.0))
         if row.get("kind") == "eval" and row.get("return"):
-            evals.append((int(row["step"]), float(row["return"])))
+            evals.append((row_frame(row), float(row["return"])))
     return evals, frames, wall
 
 
@@ -223,8 +228,8 @@ def truncate_metrics(path: Path, frame: int) -> int:
         reader = csv.DictReader(f)
         fields = reader.fieldnames or CSV_COLUMNS
         rows = list(reader)
-    logged = max((int(r["step"]) for r in rows), default=0)
-    kept = [r for r in rows if int(r["step"]) <= frame]
+    logged = max((row_frame(r) for r in rows), default=0)
+    kept = [r for r in rows if row_frame(r) <= frame]
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
@@ -235,7 +240,7 @@ def truncate_metrics(path: Path, frame: int) -> int:
 
 
 SAFE_RESUME_KEYS = (
-    "train.steps",
+    "train.frames",
     "logger.progress",
     "logger.tensorboard",
     "logger.wandb",

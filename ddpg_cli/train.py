@@ -1,6 +1,6 @@
 """The training loop, in one place: collect, update, evaluate, checkpoint.
 
-    until train.steps frames:
+    until train.frames frames:
         a = clip(mu(s) + noise, -1, 1)   (uniform random during warm-up)
         env.step(a) -> replay.add -> agent.update(replay.sample)   after warm-up
         at an episode's end: its train row in metrics.csv
@@ -175,9 +175,9 @@ class Trainer:
         if self.device_replay:
             self.buffer.to_device(self.device)
         # read in the hot loop: plain ints, no OmegaConf lookups
-        self.warmup_steps, self.batch_size = int(cfg.agent.warmup_steps), int(cfg.agent.batch_size)
+        self.warmup_frames, self.batch_size = int(cfg.agent.warmup_frames), int(cfg.agent.batch_size)
         self.updates_per_step = int(cfg.agent.updates_per_step)
-        self.can_update_after = max(self.warmup_steps, self.batch_size)
+        self.can_update_after = max(self.warmup_frames, self.batch_size)
         self.graphed = None
         if cfg.agent.cudagraphs:
             if not (self.device_replay and self.agent.update_kind == "fused"):
@@ -205,7 +205,7 @@ class Trainer:
 
     # ---- pieces -------------------------------------------------------------------------
     def select_action(self, obs: np.ndarray) -> np.ndarray:
-        if self.frame < self.warmup_steps:
+        if self.frame < self.warmup_frames:
             return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
         action = self.agent.act(obs) + self.noise.sample()
         return np.clip(action, -1.0, 1.0).astype(np.float32)
@@ -343,12 +343,12 @@ class Trainer:
 
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool = False) -> float:
-        """Collect and update until train.steps frames; evaluate and checkpoint on schedule;
+        """Collect and update until train.frames frames; evaluate and checkpoint on schedule;
         stop cleanly (checkpoint first) on SIGINT / SIGTERM / SIGUSR1."""
         if resume:
             self.restore()
         cfg = self.cfg
-        until = Until(int(cfg.train.steps))
+        until = Until(int(cfg.train.frames))
         evaluation = Every(int(cfg.eval.every))
         periodic = Pending(Every(int(cfg.checkpoint.every)))
         self.metrics = Metrics(
@@ -415,7 +415,7 @@ class Trainer:
         ep = self.episode_now
         self.episode += 1
         row = {
-            "step": self.frame,
+            "frame": self.frame,
             "kind": "train",
             "episode": self.episode,
             "wall_time": self.wall_offset + now - self._start,
@@ -434,12 +434,12 @@ class Trainer:
         value = self.evaluate()
         self.metrics.write(
             {
-                "step": self.frame,
+                "frame": self.frame,
                 "kind": "eval",
                 "episode": self.episode,
+                "episodes": self.cfg.eval.episodes,
                 "wall_time": self.wall_offset + time.perf_counter() - self._start,
                 "return": value,
-                "length": self.cfg.eval.episodes,
             }
         )
         if value > self.best_eval:

@@ -21,8 +21,8 @@ DDPG = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "ddpg_cli.
 
 # A run small enough for a test: a few hundred frames, tiny eval, no TensorBoard.
 TINY = [
-    "train.steps=300",
-    "agent.warmup_steps=100",
+    "train.frames=300",
+    "agent.warmup_frames=100",
     "eval.every=200",
     "eval.episodes=1",
     "checkpoint.every=200",
@@ -122,7 +122,7 @@ def tiny_run(tmp_path):
 # ---- resumable runs (test_resume, test_replay) --------------------------------------------
 SMALL = [
     "env=pendulum",
-    "agent.warmup_steps=300",
+    "agent.warmup_frames=300",
     "eval.every=400",
     "eval.episodes=1",
     "checkpoint.every=400",
@@ -133,7 +133,7 @@ SMALL = [
 # long enough that six kills land before the run ends, even on a machine 3x faster than
 # this 2-core one (~600 frames/s with these small networks)
 STEPS = 10000
-CURVE = ["step", "kind", "episode", "return", "length", "critic_loss", "actor_loss", "q_mean"]
+CURVE = ["frame", "kind", "episode", "episodes", "return", "length", "critic_loss", "actor_loss", "q_mean"]
 
 
 def curve(run_dir: Path) -> list[tuple]:

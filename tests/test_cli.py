@@ -50,8 +50,8 @@ def test_train_writes_a_complete_run_dir_and_eval_reads_it(tiny_run, tmp_path):
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
     evals = [r for r in rows if r["kind"] == "eval"]
     trains = [r for r in rows if r["kind"] == "train"]
-    assert [int(r["step"]) for r in evals] == [200, 300]
-    assert [int(r["step"]) for r in trains] == [200]  # Pendulum-v1: 200-frame episodes
+    assert [int(r["frame"]) for r in evals] == [200, 300]
+    assert [int(r["frame"]) for r in trains] == [200]  # Pendulum-v1: 200-frame episodes
     assert trains[0]["critic_loss"] and trains[0]["q_mean"]
     ckpt = torch.load(run_dir / "checkpoints/last.pt", weights_only=True)
     assert ckpt["step"] == 300 and ckpt["config"]["env"]["id"] == "Pendulum-v1"
@@ -102,8 +102,8 @@ def test_dm_control_train_run(tmp_path):
         [
             "train",
             "env=cartpole_swingup",
-            "train.steps=1000",
-            "agent.warmup_steps=200",
+            "train.frames=1000",
+            "agent.warmup_frames=200",
             "eval.every=1000",
             "eval.episodes=1",
             "logger.tensorboard=false",
@@ -113,9 +113,9 @@ def test_dm_control_train_run(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    assert [(r["step"], r["kind"], r["length"]) for r in rows] == [
-        ("1000", "train", "1000"),
-        ("1000", "eval", "1"),
+    assert [(r["frame"], r["kind"], r["length"], r["episodes"]) for r in rows] == [
+        ("1000", "train", "1000", ""),  # an episode of 1000 frames
+        ("1000", "eval", "", "1"),  # an evaluation of 1 episode
     ]
     assert "frames/s" in proc.stderr  # the end-of-run table
 
@@ -127,8 +127,8 @@ def test_action_repeat_counts_frames_in_the_run(tmp_path):
             "train",
             "env=cartpole_balance",
             "env.action_repeat=4",
-            "train.steps=1000",
-            "agent.warmup_steps=200",
+            "train.frames=1000",
+            "agent.warmup_frames=200",
             "eval.every=500",
             "eval.episodes=1",
             "logger.tensorboard=false",
@@ -138,7 +138,7 @@ def test_action_repeat_counts_frames_in_the_run(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    assert [(r["step"], r["kind"]) for r in rows] == [("500", "eval"), ("1000", "train"), ("1000", "eval")]
+    assert [(r["frame"], r["kind"]) for r in rows] == [("500", "eval"), ("1000", "train"), ("1000", "eval")]
 
 
 def test_hydra_flags_keep_working(tmp_path):
@@ -159,7 +159,7 @@ def test_multirun_sweeps(tmp_path):
             "-m",
             "env=pendulum",
             *TINY,
-            "train.steps=200",
+            "train.frames=200",
             "logger.tensorboard=false",
             "seed=0,1",
             f"hydra.sweep.dir={sweep}",
@@ -230,8 +230,8 @@ def test_shell_completion(tmp_path):
         (["device=cuda"] if not torch.cuda.is_available() else ["device=tpu"], "device"),
         (["agent.tau=0"], "agent.tau=0"),
         (["agent.gamma=1.0"], "agent.gamma=1.0"),
-        (["train.steps=-5"], "train.steps=-5"),
-        (["train.steps=0"], "train.steps=0 is out of range; allowed: > 0"),
+        (["train.frames=-5"], "train.frames=-5"),
+        (["train.frames=0"], "train.frames=0 is out of range; allowed: > 0"),
         (["agent.batch_size=0"], "agent.batch_size=0"),
         (["buffer.capacity=0"], "buffer.capacity=0"),
         (["agent.tau=1.5"], "agent.tau=1.5 is out of range; allowed: (0, 1]"),
@@ -242,6 +242,8 @@ def test_shell_completion(tmp_path):
         (["env=gym"], "missing required value(s): env.id"),
         (["env=pendulum", "env.pixels=true"], "env.pixels=true is supported for dm_control"),
         (["buffer.capacity=1000000000000"], "buffer.capacity=1000000000000 but only"),
+        (["train.steps=500"], "train.steps is now train.frames (it counts environment frames)"),
+        (["agent.warmup_steps=50"], "agent.warmup_steps is now agent.warmup_frames"),
     ],
 )
 def test_train_user_errors(ddpg_here, tmp_path, args, message):

@@ -191,7 +191,7 @@ def test_typed_config_checks_each_key_beside_its_field():
     from ddpg_cli.errors import UserError
 
     cfg = typed(compose(["env=pendulum"]))
-    assert cfg.agent.update == "fused" and cfg.noise.kind == "ou" and cfg.train.steps > 0
+    assert cfg.agent.update == "fused" and cfg.noise.kind == "ou" and cfg.train.frames > 0
     for override, message in (
         ("agent.tau=0", "agent.tau=0.0 is out of range"),
         ("buffer.beta0=2", "buffer.beta0=2.0 is out of range"),

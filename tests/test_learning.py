@@ -17,7 +17,7 @@ def test_paper_preset_learns_pendulum(tmp_path):
             "train",
             "env=pendulum",
             "seed=0",
-            "train.steps=20000",
+            "train.frames=20000",
             "eval.every=2000",
             "eval.episodes=5",
             "logger.progress=false",
@@ -29,7 +29,7 @@ def test_paper_preset_learns_pendulum(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
+    evals = [(int(r["frame"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
     assert [s for s, _ in evals] == list(range(2000, 20001, 2000))
     print("Pendulum-v1 eval curve (paper preset, seed 0):", evals)
     assert evals[0][1] < -900  # an untrained actor is bad: the check can fail
@@ -49,7 +49,7 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
             "preset=tuned",
             "env=cartpole_swingup",
             "seed=0",
-            "train.steps=30000",
+            "train.frames=30000",
             "eval.every=10000",
             "eval.episodes=5",
             "logger.progress=false",
@@ -61,7 +61,7 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    evals = [(int(r["step"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
+    evals = [(int(r["frame"]), float(r["return"])) for r in rows if r["kind"] == "eval"]
     print("cartpole_swingup eval curve (preset=tuned, seed 0):", evals)
     assert [s for s, _ in evals] == [10000, 20000, 30000]
     assert evals[-1][1] > 150 and evals[-1][1] > evals[0][1] + 40, evals

@@ -109,8 +109,8 @@ def test_pixels_train_run(tmp_path):
             "train",
             "env=cartpole_swingup",
             "variant=pixels",
-            "train.steps=600",
-            "agent.warmup_steps=150",
+            "train.frames=600",
+            "agent.warmup_frames=150",
             "eval.every=600",
             "eval.episodes=1",
             "buffer.capacity=2000",
@@ -122,6 +122,6 @@ def test_pixels_train_run(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = list(csv.DictReader((run_dir / "metrics.csv").open()))
-    assert [(r["step"], r["kind"]) for r in rows] == [("600", "eval")]  # 200 steps x 3 frames
+    assert [(r["frame"], r["kind"]) for r in rows] == [("600", "eval")]  # 200 steps x 3 frames
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
     assert ckpt["obs_shape"] == [9, 64, 64] and ckpt["obs_dtype"] == "uint8"

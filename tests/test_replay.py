@@ -250,7 +250,7 @@ PER = ["buffer=prioritized", "buffer.n_step=3"]
 
 def test_prioritized_n_step_run_resumes_to_the_same_curve(tmp_path):
     """SIGTERM mid-episode (pending n-step steps, priorities) then resume = one run."""
-    args = ["train", *SMALL, *PER, f"train.steps={STEPS}"]
+    args = ["train", *SMALL, *PER, f"train.frames={STEPS}"]
     proc = run_ddpg([*args, f"hydra.run.dir={tmp_path}/ref"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     run_dir = tmp_path / "cut"

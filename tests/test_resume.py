@@ -35,17 +35,17 @@ from tests.conftest import (
 def reference(tmp_path_factory) -> Path:
     """An uninterrupted run of STEPS frames."""
     tmp = tmp_path_factory.mktemp("ref")
-    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp}/ref"], tmp)
+    proc = run_ddpg(["train", *SMALL, f"train.frames={STEPS}", f"hydra.run.dir={tmp}/ref"], tmp)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return tmp / "ref"
 
 
 def test_same_seed_same_curve_bit_for_bit(reference, tmp_path):
-    proc = run_ddpg(["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={tmp_path}/again"], tmp_path)
+    proc = run_ddpg(["train", *SMALL, f"train.frames={STEPS}", f"hydra.run.dir={tmp_path}/again"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert curve(tmp_path / "again") == curve(reference)
     proc = run_ddpg(
-        ["train", *SMALL, f"train.steps={STEPS}", "seed=1", f"hydra.run.dir={tmp_path}/other"], tmp_path
+        ["train", *SMALL, f"train.frames={STEPS}", "seed=1", f"hydra.run.dir={tmp_path}/other"], tmp_path
     )
     assert curve(tmp_path / "other") != curve(reference)
 
@@ -54,7 +54,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
     run_dir = tmp_path / "killed"
     rng = random.Random(0)
     kills, during_write = 0, 0
-    args = ["train", *SMALL, f"train.steps={STEPS}", f"hydra.run.dir={run_dir}"]
+    args = ["train", *SMALL, f"train.frames={STEPS}", f"hydra.run.dir={run_dir}"]
     while kills < 6:
         write_kill = kills == 2  # this one lands inside a checkpoint write
         env = {"DDPG_SAVE_DELAY_S": "0.5"} if write_kill else None
@@ -83,7 +83,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
     run_dir = tmp_path / "sig"
-    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path)
+    child = start(["train", *SMALL, "train.frames=100000", f"hydra.run.dir={run_dir}"], tmp_path)
     assert wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists())
     child.send_signal(sig)
     _, err = child.communicate(timeout=60)
@@ -94,7 +94,7 @@ def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
     stopped = last_step(run_dir)
     assert stopped == status["frames"]
     target = stopped + 600
-    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={target}"], tmp_path)
+    proc = run_ddpg(["train", f"resume={run_dir}", f"train.frames={target}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = curve(run_dir)
     keys = [(r[0], r[1]) for r in rows]
@@ -106,7 +106,7 @@ def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
 def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
     run_dir = tmp_path / "twice"
     child = start(
-        ["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"],
+        ["train", *SMALL, "train.frames=100000", f"hydra.run.dir={run_dir}"],
         tmp_path,
         {"DDPG_SAVE_DELAY_S": "1.5"},
     )
@@ -128,7 +128,7 @@ def test_divergence_stops_with_a_clear_error(tmp_path):
         [
             "train",
             *SMALL,
-            "train.steps=1000",
+            "train.frames=1000",
             "agent.critic_lr=1e15",
             "agent.actor_lr=1e15",
             f"hydra.run.dir={tmp_path}/nan",
@@ -141,7 +141,7 @@ def test_divergence_stops_with_a_clear_error(tmp_path):
 
 
 def test_non_finite_parameters_never_reach_a_checkpoint(tmp_path):
-    cfg = compose([*SMALL, "train.steps=400"])
+    cfg = compose([*SMALL, "train.frames=400"])
     trainer = Trainer(cfg, tmp_path)
     trainer.save_last(mid_episode=False)
     good = (tmp_path / "checkpoints" / "last.pt").read_bytes()
@@ -166,7 +166,7 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(tmp_path):
             "train",
             *SMALL,
             "network.hidden_sizes=[16,16]",
-            "train.steps=20000",
+            "train.frames=20000",
             "eval.every=100000",
             f"hydra.run.dir={run_dir}",
         ],
@@ -185,7 +185,7 @@ def test_full_disk_while_checkpointing_keeps_the_previous_checkpoint(tmp_path):
     data = checkpoint.load(run_dir / "checkpoints" / "last.pt")
     assert 0 < data["step"] < 20000
     assert not list((run_dir / "checkpoints").glob(".*.tmp"))
-    proc = run_ddpg(["train", f"resume={run_dir}", f"train.steps={data['step'] + 400}"], tmp_path)
+    proc = run_ddpg(["train", f"resume={run_dir}", f"train.frames={data['step'] + 400}"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
@@ -212,7 +212,7 @@ def test_a_second_writer_is_refused_while_the_run_trains(tmp_path):
     """`ddpg train resume=DIR` while DIR is still training: refused in one line naming the
     live pid and host; the live run's files are left alone and it finishes normally."""
     run_dir = tmp_path / "live"
-    child = start(["train", *SMALL, "train.steps=100000", f"hydra.run.dir={run_dir}"], tmp_path)
+    child = start(["train", *SMALL, "train.frames=100000", f"hydra.run.dir={run_dir}"], tmp_path)
     try:
         assert wait_for(lambda: (run_dir / "checkpoints" / "last.pt").exists(), every=0.01)
         proc = run_ddpg(["train", f"resume={run_dir}"], tmp_path)
@@ -231,9 +231,34 @@ def test_a_sweep_job_directory_resumes_by_its_path(tmp_path):
     """A sweep job's directory is named by its overrides ('=' and ','), which Hydra's
     override grammar would misread unquoted: `resume=` takes the path as given, or quoted."""
     run_dir = tmp_path / "agent.tau=0.01,noise=ou,seed=0"
-    proc = run_ddpg(["train", *SMALL, "train.steps=800", f"hydra.run.dir='{run_dir}'"], tmp_path)
+    proc = run_ddpg(["train", *SMALL, "train.frames=800", f"hydra.run.dir='{run_dir}'"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     for given in (str(run_dir), f"'{run_dir}'"):
-        proc = run_ddpg(["train", f"resume={given}", f"train.steps={last_step(run_dir) + 400}"], tmp_path)
+        proc = run_ddpg(["train", f"resume={given}", f"train.frames={last_step(run_dir) + 400}"], tmp_path)
         assert proc.returncode == 0, proc.stderr[-2000:]
     assert last_step(run_dir) == 1600
+
+
+def test_a_metrics_csv_from_before_the_frame_column_is_upgraded_when_a_run_goes_on(tmp_path):
+    """Resuming a run written before `frame` and `episodes`: its rows are kept, renamed, and
+    the new rows line up under the same header."""
+    from ddpg_cli.metrics import CSV_COLUMNS, CSVSink, read_csv
+    from ddpg_cli.runs import row_frame
+
+    path = tmp_path / "metrics.csv"
+    path.write_text(
+        "step,kind,episode,wall_time,return,length,critic_loss,actor_loss,q_mean,sps\n"
+        "1000,train,1,3.5,120.5,1000,0.1,-0.2,0.3,290\n"
+        "1000,eval,1,4.0,130.25,10,,,,\n"
+    )
+    sink = CSVSink(path)
+    sink.write({"frame": 2000, "kind": "eval", "episode": 2, "episodes": 10, "return": 140.0})
+    sink.close()
+    assert path.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
+    rows = read_csv(path)
+    assert [(r["frame"], r["kind"], r["length"], r["episodes"]) for r in rows] == [
+        ("1000", "train", "1000", ""),
+        ("1000", "eval", "", "10"),
+        ("2000", "eval", "", "10"),
+    ]
+    assert row_frame({"step": "7"}) == 7 and row_frame({"frame": "8"}) == 8  # either kind of run

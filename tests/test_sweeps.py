@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 
 from tests.conftest import TINY, run_ddpg
 
-TINY_SWEEP = ["env=pendulum", *TINY, "train.steps=200", "eval.every=200", "logger.tensorboard=false"]
+TINY_SWEEP = ["env=pendulum", *TINY, "train.frames=200", "eval.every=200", "logger.tensorboard=false"]
 
 
 def final_eval(run_dir) -> float:

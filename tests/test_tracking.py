@@ -98,7 +98,7 @@ def test_a_sweep_logs_each_run_offline_as_one_wandb_group(tmp_path):
         assert run["config"]["env"]["id"] == "Pendulum-v1"
         for kind in ("train", "eval"):
             logged = [(r["frame"], r[f"{kind}/return"]) for r in rows if f"{kind}/return" in r]
-            expect = [(int(r["step"]), float(r["return"])) for r in csv_rows(run_dir, kind)]
+            expect = [(int(r["frame"]), float(r["return"])) for r in csv_rows(run_dir, kind)]
             assert [f for f, _ in logged] == [f for f, _ in expect] and expect
             assert [v for _, v in logged] == pytest.approx([v for _, v in expect], rel=1e-5)
     assert len({wandb_run(p)[0]["id"] for p in runs}) == 2
@@ -109,7 +109,7 @@ def test_a_resumed_run_continues_the_same_wandb_run(tmp_path):
     first = run_ddpg(["train", "env=pendulum", *TINY, *OFFLINE, f"hydra.run.dir={run_dir}"], tmp_path)
     assert first.returncode == 0, first.stderr[-3000:]
     run_id = json.loads((run_dir / "wandb.json").read_text())["id"]
-    again = run_ddpg(["train", f"resume={run_dir}", "train.steps=500"], tmp_path)
+    again = run_ddpg(["train", f"resume={run_dir}", "train.frames=500"], tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     files = sorted((run_dir / "wandb").glob("offline-run-*/run-*.wandb"))
     assert len(files) == 2 and all(f.name == f"run-{run_id}.wandb" for f in files)
@@ -152,13 +152,13 @@ def test_wandb_online_without_an_account_offers_offline_or_disabled(tmp_path):
 def test_an_eval_video_is_written_at_each_evaluation_and_logged(tmp_path):
     run_dir = tmp_path / "run"
     proc = run_ddpg(
-        ["train", "env=cartpole_balance", "train.steps=600", "agent.warmup_steps=100", "eval.every=300"]
+        ["train", "env=cartpole_balance", "train.frames=600", "agent.warmup_frames=100", "eval.every=300"]
         + ["eval.episodes=2", "logger.progress=false", "logger.wandb=true", "logger.wandb_mode=offline"]
         + ["eval.video=true", "eval.video_size=64", f"hydra.run.dir={run_dir}"],
         tmp_path,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    frames = [int(r["step"]) for r in csv_rows(run_dir, "eval")]
+    frames = [int(r["frame"]) for r in csv_rows(run_dir, "eval")]
     assert frames == [300, 600]
     videos = sorted((run_dir / "videos").iterdir())
     assert [v.name for v in videos] == [f"eval-{f}.mp4" for f in frames]

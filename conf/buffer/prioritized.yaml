@@ -1,6 +1,6 @@
 # Proportional prioritized replay (Schaul et al. 2016) over the same ring buffer storage:
 # P(i) ~ (|TD error| + eps)^alpha from a sum tree, importance weights (N P)^-beta divided by
-# the batch's largest, beta annealed from beta0 to 1 over train.steps.
+# the batch's largest, beta annealed from beta0 to 1 over train.frames.
 kind: prioritized
 capacity: 1000000
 n_step: 1

@@ -1,10 +1,10 @@
 # @package _global_
 # Fig. 2 / Table 1 of the paper: the four variants x five tasks x five seeds, 1M frames each
-# (the paper trains up to 2.5M on some tasks: raise train.steps for those).
+# (the paper trains up to 2.5M on some tasks: raise train.frames for those).
 #   ddpg train -m +experiment=paper_variants [hydra/launcher=joblib]
 #   ddpg plot outputs/multirun/paper_variants/<date>/<time>
 train:
-  steps: 1000000
+  frames: 1000000
 eval:
   every: 20000
   episodes: 10

@@ -8,7 +8,7 @@ defaults:
   - override /variant: pixels
 
 train:
-  steps: 30000
+  frames: 30000
 eval:
   every: 5000
   episodes: 10

@@ -8,7 +8,7 @@ defaults:
   - override /env: inverted_pendulum
 
 train:
-  steps: 15000
+  frames: 15000
 eval:
   every: 1500
   episodes: 5

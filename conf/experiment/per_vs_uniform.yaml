@@ -10,7 +10,7 @@
 agent:
   tau: 0.01
 train:
-  steps: 15000
+  frames: 15000
 eval:
   every: 1500
   episodes: 5

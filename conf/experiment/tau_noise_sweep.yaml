@@ -9,7 +9,7 @@ defaults:
   - override /env: pendulum
 
 train:
-  steps: 12000
+  frames: 12000
 eval:
   every: 2000
   episodes: 5

@@ -4,7 +4,7 @@ defaults:
   - override /env: cartpole_balance
 
 train:
-  steps: 300000
+  frames: 300000
 eval:
   every: 25000
   episodes: 10

@@ -4,7 +4,7 @@ defaults:
   - override /env: pendulum
 
 train:
-  steps: 30000
+  frames: 30000
 eval:
   every: 2500
   episodes: 10

@@ -17,7 +17,7 @@ agent:
   critic_weight_decay: 0.0
   tau: 0.01
   batch_size: 128
-  warmup_steps: 4000
+  warmup_frames: 4000
 buffer:
   n_step: 3
 noise:
