@@ -20,6 +20,11 @@ implementation, batch in, (stats, TD errors) out.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ddpg_cli.config import AgentConfig, NetworkConfig
+
 import copy
 
 import numpy as np
@@ -41,7 +46,12 @@ def _frozen_copy(module: nn.Module) -> nn.Module:
 
 class DDPG:
     def __init__(
-        self, agent_cfg, net_cfg, obs_shape: tuple[int, ...], act_dim: int, device: torch.device
+        self,
+        agent_cfg: AgentConfig,
+        net_cfg: NetworkConfig,
+        obs_shape: tuple[int, ...],
+        act_dim: int,
+        device: torch.device,
     ) -> None:
         self.cfg = agent_cfg
         self.device = device

@@ -8,6 +8,11 @@ from U[-final_init, final_init], all others from U[-1/sqrt(f), 1/sqrt(f)] with f
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ddpg_cli.config import NetworkConfig
+
 import math
 
 import torch
@@ -180,7 +185,9 @@ def decayed(critic: nn.Module, scope: str) -> list[bool]:
     return [scope == "all" or id(p) in chosen for p in critic.parameters()]
 
 
-def build_networks(net_cfg, obs_shape: tuple[int, ...], act_dim: int) -> tuple[nn.Module, nn.Module]:
+def build_networks(
+    net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int
+) -> tuple[nn.Module, nn.Module]:
     if net_cfg.kind == "conv":
         if len(obs_shape) != 3:
             raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ddpg_cli.config import NoiseConfig
+
 import numpy as np
 
 
@@ -56,7 +61,7 @@ class OUNoise(Noise):
         self.x = np.asarray(state["x"], dtype=np.float64)
 
 
-def make_noise(noise_cfg, act_dim: int, seed: int) -> Noise:
+def make_noise(noise_cfg: NoiseConfig, act_dim: int, seed: int) -> Noise:
     kind = noise_cfg.kind
     if kind == "ou":
         return OUNoise(act_dim, seed, noise_cfg.theta, noise_cfg.sigma, noise_cfg.mu, noise_cfg.dt)

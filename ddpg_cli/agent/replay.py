@@ -9,6 +9,11 @@ transitions into n-step ones before they are stored.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ddpg_cli.config import BufferConfig
+
 import json
 from collections import deque
 
@@ -476,7 +481,7 @@ def check_fits(needed: int, capacity: int, available: int | None = None) -> None
 
 
 def make_buffer(
-    buffer_cfg,
+    buffer_cfg: BufferConfig,
     obs_shape,
     act_dim: int,
     seed: int,

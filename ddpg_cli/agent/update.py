@@ -13,6 +13,11 @@ of the network, in the order of `module.parameters()` (`adam_state`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ddpg_cli.config import AgentConfig
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,14 +34,14 @@ STATS = ("critic_loss", "actor_loss", "q_mean")
 UPDATES = ("autograd", "fused", "compiled")
 
 
-def update_kind(agent_cfg, net_kind: str) -> str:
+def update_kind(agent_cfg: AgentConfig, net_kind: str) -> str:
     """The implementation `agent.update` names (configs from before that key name it with
     agent.fused / agent.compile: config.load_train_config carries that over). A combination
     that cannot run is refused in one line."""
-    kind = agent_cfg.update
-    if callable(kind):  # a DictConfig's own .update method: the config was never typed
+    value: object = agent_cfg.update
+    if callable(value):  # a DictConfig's own .update method: the config was never typed
         raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
-    kind = str(kind)
+    kind = str(value)
     if kind not in UPDATES:
         raise UserError(f"agent.update={kind} is not one of {', '.join(UPDATES)}")
     if kind == "fused" and net_kind != "mlp":
@@ -76,7 +81,7 @@ class Settings:
     reward_scale: float
 
     @classmethod
-    def of(cls, agent_cfg) -> Settings:
+    def of(cls, agent_cfg: AgentConfig) -> Settings:
         return cls(
             gamma=float(agent_cfg.gamma),
             tau=float(agent_cfg.tau),
