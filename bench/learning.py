@@ -13,7 +13,6 @@ plot.png, scores.md, and each run's metrics.csv / config under runs/.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import shutil
 import statistics
@@ -43,16 +42,13 @@ def ddpg(*args: str) -> list[str]:
 
 def final_evals(sweep: Path) -> dict[str, list[float]]:
     """Task -> the last eval return of each finished run."""
+    from ddpg_cli.runs import find_runs
+
     out: dict[str, list[float]] = {}
-    for metrics in sorted(sweep.glob("*/metrics.csv")):
-        cfg = (metrics.parent / ".hydra" / "overrides.yaml").read_text()
-        task = next(
-            line.split("=", 1)[1].strip() for line in cfg.splitlines() if line.strip("- ").startswith("env=")
-        )
-        with metrics.open(newline="") as f:
-            evals = [float(r["return"]) for r in csv.DictReader(f) if r["kind"] == "eval"]
-        if evals:
-            out.setdefault(task, []).append(evals[-1])
+    for run in find_runs(sweep):
+        task = run.task_overrides().get("env")
+        if task is not None and run.final_eval is not None:
+            out.setdefault(task, []).append(run.final_eval)
     return out
 
 

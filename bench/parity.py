@@ -17,7 +17,6 @@ run's eval curve as CSV. The runs go two at a time (`--jobs`), in fresh processe
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -86,12 +85,9 @@ def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
-        with open(Path(tmp) / "metrics.csv", newline="") as f:
-            return [
-                (int(r.get("frame") or r["step"]), float(r["return"]))
-                for r in csv.DictReader(f)
-                if r["kind"] == "eval"
-            ]
+        from ddpg_cli.runs import read_run
+
+        return read_run(Path(tmp)).evals
 
 
 def sb3(task: str, seed: int, frames: int, every: int) -> list[tuple[int, float]]:

@@ -18,7 +18,6 @@ the table shows our SPS as a fraction of it. Results: bench/results/throughput.j
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -80,12 +79,11 @@ def run_ours(row: dict, steps: int, threads: int) -> float:
         done = subprocess.run(cmd, env=thread_env(threads), capture_output=True, text=True)
         if done.returncode:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{done.stderr[-2000:]}")
-        with open(Path(tmp) / "metrics.csv", newline="") as f:
-            at = {
-                int(r.get("frame") or r["step"]): float(r["wall_time"])
-                for r in csv.DictReader(f)
-                if r["kind"] == "train"
-            }
+        from ddpg_cli.metrics import read_csv
+        from ddpg_cli.runs import row_frame
+
+        rows = read_csv(Path(tmp) / "metrics.csv")
+        at = {row_frame(r): float(r["wall_time"]) for r in rows if r["kind"] == "train"}
     return (end - start) / (at[end] - at[start])
 
 

@@ -80,8 +80,6 @@ class Critic(nn.Module):
         final_init: float,
     ) -> None:
         super().__init__()
-        if len(hidden_sizes) < 2:
-            raise ValueError("the critic needs at least two hidden layers (the action enters the 2nd)")
         first, *rest = hidden_sizes
         layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if batch_norm else []
         layers += _hidden(obs_dim, first, batch_norm)
