@@ -79,6 +79,11 @@ class Objective(StrEnum):
     best = "best"
 
 
+class Init(StrEnum):
+    fan_in = "fan_in"
+    orthogonal = "orthogonal"
+
+
 class WandbMode(StrEnum):
     online = "online"
     offline = "offline"
@@ -149,8 +154,23 @@ class AgentConfig:
     torch.compile)."""
     cudagraphs: bool = False
     """device=cuda: capture replay sampling + the fused update as one CUDA graph."""
+    critics: int = 1
+    """1: DDPG's critic. 2: TD3's clipped double Q: the Bellman target takes the minimum of
+    the target critics, every critic learns it, the actor follows the first."""
+    target_noise: float = 0.0
+    """TD3's target policy smoothing: Gaussian noise of this std (action units) on the
+    target action, clipped to +-target_noise_clip, the action clipped to [-1, 1]. 0: none."""
+    target_noise_clip: float = 0.5
+    """The clip of the target action's noise."""
+    actor_delay: int = 1
+    """TD3's delay: the actor and the target networks step once every this many critic
+    updates (1: every update, as DDPG)."""
 
     def __post_init__(self) -> None:
+        check_range("agent.critics", self.critics, low=1)
+        check_range("agent.target_noise", self.target_noise, low=0)
+        check_range("agent.target_noise_clip", self.target_noise_clip, low=0, low_open=True)
+        check_range("agent.actor_delay", self.actor_delay, low=1)
         check_range("agent.actor_lr", self.actor_lr, low=0, low_open=True)
         check_range("agent.critic_lr", self.critic_lr, low=0, low_open=True)
         check_range("agent.critic_weight_decay", self.critic_weight_decay, low=0)
@@ -176,8 +196,16 @@ class NetworkConfig:
     """conv only: filters of each conv layer."""
     conv_layers: int = 3
     """conv only: conv layers (3x3, stride 2, no pooling)."""
+    trunk_dim: int = 0
+    """mlp only: an input trunk of this width, Linear + LayerNorm + tanh (DrQ-v2's), in front
+    of the hidden layers of actor and critic; 0: none."""
+    init: Init = Init.fan_in
+    """`fan_in`: the paper's U[-1/sqrt(f), 1/sqrt(f)] with final layers U[-final_init,
+    final_init]; `orthogonal`: every linear weight orthogonal (gain 1), biases 0 (DrQ-v2's;
+    final_init is then unused)."""
 
     def __post_init__(self) -> None:
+        check_range("network.trunk_dim", self.trunk_dim, low=0)
         if len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1:
             raise UserError(
                 "network.hidden_sizes needs at least two positive sizes "
@@ -197,9 +225,18 @@ class NoiseConfig:
     """OU long-run mean."""
     dt: float = 1.0
     """OU time step."""
+    sigma_end: float | None = None
+    """Scheduled exploration: sigma goes linearly from `sigma` to this over the first
+    `schedule_frames` frames, then stays (Gaussian and OU alike); null: a constant sigma.
+    It follows the frame count, so a resumed run continues it."""
+    schedule_frames: int = 100_000
+    """Frames over which sigma anneals to sigma_end."""
 
     def __post_init__(self) -> None:
         check_range("noise.sigma", self.sigma, low=0)
+        if self.sigma_end is not None:
+            check_range("noise.sigma_end", self.sigma_end, low=0)
+            check_range("noise.schedule_frames", self.schedule_frames, low=0, low_open=True)
 
 
 @dataclass
@@ -325,6 +362,21 @@ class TrainConfig:
             raise UserError(
                 f"agent.update=fused is written for MLP networks, not network.kind={self.network.kind}; "
                 "use agent.update=autograd or agent.update=compiled"
+            )
+        beyond = [
+            name
+            for name, on in (
+                ("agent.critics>1", self.agent.critics > 1),
+                ("agent.target_noise>0", self.agent.target_noise > 0),
+                ("agent.actor_delay>1", self.agent.actor_delay > 1),
+                ("network.trunk_dim>0", self.network.trunk_dim > 0),
+            )
+            if on
+        ]
+        if self.agent.update == Update.fused and beyond:
+            raise UserError(
+                f"agent.update=fused computes DDPG's own update; {', '.join(beyond)} need "
+                "agent.update=autograd (or compiled)"
             )
 
 

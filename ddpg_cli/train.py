@@ -28,7 +28,7 @@ from omegaconf import DictConfig
 
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import DDPG, STATS
-from ddpg_cli.agent.noise import make_noise
+from ddpg_cli.agent.noise import make_noise, make_schedule
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import TrainConfig, to_dict
 from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
@@ -156,6 +156,7 @@ class Trainer:
         obs_dtype = self.env.observation_space.dtype
         self.agent = DDPG(cfg.agent, cfg.network, self.obs_shape, self.act_dim, self.device)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
+        self.noise_schedule = make_schedule(cfg.noise)
         self.buffer = make_buffer(
             cfg.buffer,
             self.obs_shape,
@@ -207,6 +208,8 @@ class Trainer:
     def select_action(self, obs: np.ndarray) -> np.ndarray:
         if self.frame < self.warmup_frames:
             return self.rng.uniform(-1.0, 1.0, self.act_dim).astype(np.float32)
+        if self.noise_schedule is not None:
+            self.noise.sigma = self.noise_schedule(self.frame)
         action = self.agent.act(obs) + self.noise.sample()
         return np.clip(action, -1.0, 1.0).astype(np.float32)
 

@@ -20,7 +20,7 @@ implementation, batch in, (stats, TD errors) out.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from ddpg_cli.config import AgentConfig, NetworkConfig
@@ -57,7 +57,7 @@ class DDPG:
         self.device = device
         self.act_dim = act_dim
         self.update_kind = update_kind(agent_cfg, str(net_cfg.kind))
-        actor, critic = build_networks(net_cfg, obs_shape, act_dim)
+        actor, critic = build_networks(net_cfg, obs_shape, act_dim, critics=int(agent_cfg.critics))
         self.actor = actor.to(device)
         self.critic = critic.to(device)
         self.target_networks = bool(agent_cfg.target_networks)
@@ -119,11 +119,12 @@ class DDPG:
 
     def state_dict(self) -> dict:
         # clones: with agent.update=fused the parameters are views of one flat tensor
-        state = {
+        state: dict[str, Any] = {
             name: {k: v.clone() for k, v in m.state_dict().items()} for name, m in self.modules().items()
         }
         state["actor_opt"] = self.actor_opt.state_dict()
         state["critic_opt"] = self.critic_opt.state_dict()
+        state["updates"] = int(getattr(self.updater, "updates", 0))  # where actor_delay stands
         return state
 
     def load_state_dict(self, state: dict, actor_only: bool = False) -> None:
@@ -134,3 +135,5 @@ class DDPG:
             m.load_state_dict(state[name])
         self.actor_opt.load_state_dict(state["actor_opt"])
         self.critic_opt.load_state_dict(state["critic_opt"])
+        if hasattr(self.updater, "updates"):
+            self.updater.updates = int(state.get("updates", 0))

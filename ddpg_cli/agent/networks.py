@@ -46,6 +46,21 @@ def _hidden(n_in: int, n_out: int, batch_norm: bool) -> list[nn.Module]:
     return layers
 
 
+def trunk(obs_dim: int, trunk_dim: int) -> list[nn.Module]:
+    """DrQ-v2's input trunk: Linear, LayerNorm, tanh (none when trunk_dim is 0)."""
+    if trunk_dim <= 0:
+        return []
+    return [_linear(obs_dim, trunk_dim), nn.LayerNorm(trunk_dim), nn.Tanh()]
+
+
+def orthogonal_init_(module: nn.Module) -> None:
+    """Every linear layer's weight orthogonal (gain 1), its bias 0, as DrQ-v2 initialises."""
+    for m in module.modules():
+        if isinstance(m, nn.Linear):
+            nn.init.orthogonal_(m.weight)
+            nn.init.zeros_(m.bias)
+
+
 class Actor(nn.Module):
     def __init__(
         self,
@@ -54,10 +69,12 @@ class Actor(nn.Module):
         hidden_sizes: list[int],
         batch_norm: bool,
         final_init: float,
+        trunk_dim: int = 0,
     ) -> None:
         super().__init__()
         layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if batch_norm else []
-        n_in = obs_dim
+        layers += trunk(obs_dim, trunk_dim)
+        n_in = trunk_dim or obs_dim
         for n_out in hidden_sizes:
             layers += _hidden(n_in, n_out, batch_norm)
             n_in = n_out
@@ -78,11 +95,13 @@ class Critic(nn.Module):
         hidden_sizes: list[int],
         batch_norm: bool,
         final_init: float,
+        trunk_dim: int = 0,
     ) -> None:
         super().__init__()
         first, *rest = hidden_sizes
         layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if batch_norm else []
-        layers += _hidden(obs_dim, first, batch_norm)
+        layers += trunk(obs_dim, trunk_dim)
+        layers += _hidden(trunk_dim or obs_dim, first, batch_norm)
         self.state_net = nn.Sequential(*layers)
         joint: list[nn.Module] = []
         n_in = first + act_dim
@@ -97,6 +116,19 @@ class Critic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         h = self.state_net(obs)
         return self.joint_net(torch.cat([h, action], dim=-1)).squeeze(-1)
+
+
+class Critics(nn.Module):
+    """Several critics of one shape, trained alike: forward gives each one's Q, stacked
+    (critics, batch). TD3's clipped double Q bootstraps from their minimum; the actor
+    follows the first (`heads[0]`)."""
+
+    def __init__(self, heads: list[nn.Module]) -> None:
+        super().__init__()
+        self.heads = nn.ModuleList(heads)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.stack([h(obs, action) for h in self.heads])
 
 
 class ConvEncoder(nn.Module):
@@ -176,6 +208,8 @@ def decayed(critic: nn.Module, scope: str) -> list[bool]:
     """
     if scope not in DECAY_SCOPES:
         raise ValueError(f"unknown weight decay scope '{scope}'")
+    if isinstance(critic, Critics):  # each critic's own output layer
+        return [flag for head in critic.heads for flag in decayed(head, scope)]
     weight_layers = [m for m in critic.modules() if isinstance(m, nn.Linear | nn.Conv2d)]
     chosen = {id(m.weight) for m in weight_layers}
     if scope == "hidden_weights":
@@ -184,12 +218,18 @@ def decayed(critic: nn.Module, scope: str) -> list[bool]:
 
 
 def build_networks(
-    net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int
+    net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int, critics: int = 1
 ) -> tuple[nn.Module, nn.Module]:
+    """Actor and critic (`critics` > 1: a `Critics` of that many) for these shapes."""
     if net_cfg.kind == "conv":
         if len(obs_shape) != 3:
             raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
-        return ConvActor(obs_shape, act_dim, net_cfg), ConvCritic(obs_shape, act_dim, net_cfg)
+        conv_critic = (
+            ConvCritic(obs_shape, act_dim, net_cfg)
+            if critics == 1
+            else Critics([ConvCritic(obs_shape, act_dim, net_cfg) for _ in range(critics)])
+        )
+        return ConvActor(obs_shape, act_dim, net_cfg), conv_critic
     if net_cfg.kind != "mlp":
         raise ValueError(f"unknown network.kind '{net_cfg.kind}'")
     if len(obs_shape) != 1:
@@ -199,5 +239,10 @@ def build_networks(
         )
     obs_dim = int(obs_shape[0])
     sizes = list(net_cfg.hidden_sizes)
-    args = (obs_dim, act_dim, sizes, bool(net_cfg.batch_norm), float(net_cfg.final_init))
-    return Actor(*args), Critic(*args)
+    args = (obs_dim, act_dim, sizes, bool(net_cfg.batch_norm), float(net_cfg.final_init), net_cfg.trunk_dim)
+    actor: nn.Module = Actor(*args)
+    critic: nn.Module = Critic(*args) if critics == 1 else Critics([Critic(*args) for _ in range(critics)])
+    if net_cfg.init == "orthogonal":
+        orthogonal_init_(actor)
+        orthogonal_init_(critic)
+    return actor, critic

@@ -11,6 +11,9 @@ import numpy as np
 
 
 class Noise:
+    sigma: float = 0.0
+    """The scale a schedule sets (no noise: nothing to scale)."""
+
     def __init__(self, act_dim: int, seed: int) -> None:
         self.act_dim = act_dim
         self.rng = np.random.default_rng(seed)
@@ -70,3 +73,22 @@ def make_noise(noise_cfg: NoiseConfig, act_dim: int, seed: int) -> Noise:
     if kind == "none":
         return Noise(act_dim, seed)
     raise ValueError(f"unknown noise.kind '{kind}'")
+
+
+class Schedule:
+    """Scheduled exploration: sigma from `start` to `end` linearly over the first `frames`
+    frames, then `end`. A function of the frame count alone, so a resumed run (whose frame
+    count is restored) continues it where it was."""
+
+    def __init__(self, start: float, end: float, frames: int) -> None:
+        self.start, self.end, self.frames = start, end, frames
+
+    def __call__(self, frame: int) -> float:
+        done = min(max(frame / self.frames, 0.0), 1.0)
+        return self.start + (self.end - self.start) * done
+
+
+def make_schedule(noise_cfg: NoiseConfig) -> Schedule | None:
+    if noise_cfg.sigma_end is None:
+        return None
+    return Schedule(float(noise_cfg.sigma), float(noise_cfg.sigma_end), int(noise_cfg.schedule_frames))

@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from ddpg_cli.agent.networks import decayed
+from ddpg_cli.agent.networks import Critics, decayed
 from ddpg_cli.errors import UserError
 
 STATS = ("critic_loss", "actor_loss", "q_mean")
@@ -79,6 +79,9 @@ class Settings:
     weight_decay: float
     decay_scope: str
     reward_scale: float
+    target_noise: float = 0.0
+    target_noise_clip: float = 0.5
+    actor_delay: int = 1
 
     @classmethod
     def of(cls, agent_cfg: AgentConfig) -> Settings:
@@ -90,6 +93,9 @@ class Settings:
             weight_decay=float(agent_cfg.critic_weight_decay),
             decay_scope=str(agent_cfg.critic_weight_decay_scope),
             reward_scale=float(agent_cfg.reward_scale),
+            target_noise=float(agent_cfg.target_noise),
+            target_noise_clip=float(agent_cfg.target_noise_clip),
+            actor_delay=int(agent_cfg.actor_delay),
         )
 
 
@@ -185,16 +191,19 @@ class AutogradUpdate:
             nets.critic, settings.critic_lr, settings.weight_decay, settings.decay_scope
         )
         self._stats = torch.zeros(len(STATS), device=device)
-        self._online = [*nets.actor.parameters(), *nets.critic.parameters()]
-        self._targets = (
+        self._online: list[torch.Tensor] = [*nets.actor.parameters(), *nets.critic.parameters()]
+        self._targets: list[torch.Tensor] | None = (
             [*nets.actor_target.parameters(), *nets.critic_target.parameters()]
             if nets.actor_target is not None and nets.critic_target is not None
             else None
         )
-        self._step = torch.compile(self.step) if compiled else self.step
+        # compiled: each step on its own; the delay's counting stays outside the graphs
+        self._critic_step = torch.compile(self.critic_step) if compiled else self.critic_step
+        self._actor_step = torch.compile(self.actor_step) if compiled else self.actor_step
+        self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
 
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        return self._step(
+        td_error = self._critic_step(
             batch["obs"],
             batch["action"],
             batch["reward"],
@@ -203,36 +212,61 @@ class AutogradUpdate:
             batch.get("discount"),
             batch.get("weights"),
         )
+        self.updates += 1
+        if self.updates % self.s.actor_delay == 0:
+            self._actor_step(batch["obs"])
+        return self._stats, td_error
 
     @torch.no_grad()
     def bellman_target(self, reward, next_obs, terminated, discount=None) -> torch.Tensor:
-        """y = c r + gamma^m (1 - terminated) Q'(s', mu'(s')); `discount` = gamma^m per
-        sample (n-step returns), else gamma; c = agent.reward_scale."""
+        """y = c r + gamma^m (1 - terminated) Q'(s', a'), a' = mu'(s') (plus clipped noise
+        with agent.target_noise), Q' the minimum over the target critics when there are
+        several; `discount` = gamma^m per sample (n-step returns), else gamma;
+        c = agent.reward_scale."""
         actor_t, critic_t = self.nets.bootstrap()
-        next_q = critic_t(next_obs, actor_t(next_obs))
+        next_a = actor_t(next_obs)
+        if self.s.target_noise > 0:
+            clip = self.s.target_noise_clip
+            eps = (torch.randn_like(next_a) * self.s.target_noise).clamp_(-clip, clip)
+            next_a = (next_a + eps).clamp_(-1.0, 1.0)
+        next_q = critic_t(next_obs, next_a)
+        if next_q.dim() == 2:  # several critics: clipped double Q
+            next_q = next_q.min(dim=0).values
         if self.s.reward_scale != 1.0:
             reward = reward * self.s.reward_scale
         return reward + (self.s.gamma if discount is None else discount) * (1.0 - terminated) * next_q
 
-    def step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
-        actor, critic = self.nets.actor, self.nets.critic
+    def critic_step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
+        """One Adam step of the critic(s) on the Bellman target; returns the TD errors."""
+        critic = self.nets.critic
         y = self.bellman_target(reward, next_obs, terminated, discount)
-        q = critic(obs, action)
-        td_error = (q - y).detach()
-        critic_loss = F.mse_loss(q, y) if weights is None else (weights * (q - y) ** 2).mean()
+        q = critic(obs, action)  # (batch,), or (critics, batch)
+        if q.dim() == 2:  # each critic learns y: the sum of their losses
+            sq = (q - y) ** 2 if weights is None else weights * (q - y) ** 2
+            critic_loss = sq.mean(dim=1).sum()
+            td_error = (q[0] - y).detach()
+        else:
+            critic_loss = F.mse_loss(q, y) if weights is None else (weights * (q - y) ** 2).mean()
+            td_error = (q - y).detach()
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
+        with torch.no_grad():
+            self._stats[0] = critic_loss
+            self._stats[2] = q.mean()
+        return td_error
 
+    def actor_step(self, obs) -> None:
+        """One Adam step of the actor up the (first) critic's Q, then the soft target update."""
+        actor, critic = self.nets.actor, self.nets.critic
         critic.requires_grad_(False)
-        actor_loss = -critic(obs, actor(obs)).mean()
+        q_of = critic.heads[0] if isinstance(critic, Critics) else critic
+        actor_loss = -q_of(obs, actor(obs)).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
         critic.requires_grad_(True)
-
-        if self._targets is not None:
-            with torch.no_grad():
+        with torch.no_grad():
+            self._stats[1] = actor_loss
+            if self._targets is not None:
                 torch._foreach_lerp_(self._targets, self._online, self.s.tau)
-        stats = torch.stack([critic_loss.detach(), actor_loss.detach(), q.detach().mean()])
-        return self._stats.copy_(stats), td_error

@@ -1,0 +1,179 @@
+"""TD3's changes and the network options, each a key that is off in preset=paper."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from tests.conftest import ACT, OBS, agent_for, compose, random_batch
+
+TD3 = ["agent.update=autograd", "network.batch_norm=false"]
+
+
+def test_twin_critics_bootstrap_from_the_minimum_and_each_learns_it():
+    agent = agent_for(*TD3, "agent.critics=2")
+    heads = agent.critic.heads
+    assert len(heads) == 2 and len(agent.critic_target.heads) == 2
+    assert not torch.equal(heads[0].joint_net[-1].weight, heads[1].joint_net[-1].weight)  # drawn apart
+    b = random_batch()
+    y = agent.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    with torch.no_grad():
+        a = agent.actor_target(b["next_obs"])
+        q1, q2 = (h(b["next_obs"], a) for h in agent.critic_target.heads)
+        expect = b["reward"] + 0.99 * (1 - b["terminated"]) * torch.minimum(q1, q2)
+    torch.testing.assert_close(y, expect)
+    before = copy.deepcopy(agent.critic)
+    stats, td = agent.update(b)
+    with torch.no_grad():
+        losses = [((h(b["obs"], b["action"]) - y) ** 2).mean() for h in before.heads]
+        torch.testing.assert_close(td, before.heads[0](b["obs"], b["action"]) - y)
+    torch.testing.assert_close(stats[0], sum(losses))  # the critics' losses summed
+    for h, old in zip(agent.critic.heads, before.heads, strict=True):  # both stepped
+        assert not torch.equal(h.joint_net[-1].weight, old.joint_net[-1].weight)
+
+
+def test_the_actor_follows_the_first_critic():
+    agent = agent_for(*TD3, "agent.critics=2", "agent.tau=1")
+    ref = copy.deepcopy(agent)
+    b = random_batch()
+    agent.update(b)
+    # the actor's gradient, from the first critic after its step, reproduced by hand
+    ref.updater.critic_step(b["obs"], b["action"], b["reward"], b["next_obs"], b["terminated"])
+    loss = -ref.critic.heads[0](b["obs"], ref.actor(b["obs"])).mean()
+    grads = torch.autograd.grad(loss, list(ref.actor.parameters()))
+    opt = torch.optim.Adam(ref.actor.parameters(), lr=1e-4)
+    for p, g in zip(ref.actor.parameters(), grads, strict=True):
+        p.grad = g
+    opt.step()
+    for p, q in zip(agent.actor.parameters(), ref.actor.parameters(), strict=True):
+        torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5)
+
+
+def test_target_smoothing_adds_clipped_noise_to_the_target_action():
+    agent = agent_for(*TD3, "agent.target_noise=10", "agent.target_noise_clip=0.3")
+    b = random_batch()
+    torch.manual_seed(7)
+    y = agent.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    torch.manual_seed(7)
+    with torch.no_grad():
+        mu = agent.actor_target(b["next_obs"])
+        a = (mu + (torch.randn_like(mu) * 10).clamp(-0.3, 0.3)).clamp(-1, 1)
+        expect = b["reward"] + 0.99 * (1 - b["terminated"]) * agent.critic_target(b["next_obs"], a)
+        assert ((a - mu).abs() <= 0.3 + 1e-6).all() and (a - mu).abs().max() > 0.29  # clipped, not zero
+    torch.testing.assert_close(y, expect)
+    plain = agent_for(*TD3)
+    y0 = plain.updater.bellman_target(b["reward"], b["next_obs"], b["terminated"])
+    assert not torch.allclose(y, y0)
+
+
+def test_a_delayed_actor_and_targets_step_every_d_critic_updates():
+    agent = agent_for(*TD3, "agent.actor_delay=3")
+    actor0 = [p.clone() for p in agent.actor.parameters()]
+    target0 = [p.clone() for p in agent.critic_target.parameters()]
+    moved = []
+    for i in range(6):
+        agent.update(random_batch(seed=i))
+        same_actor = all(torch.equal(p, q) for p, q in zip(agent.actor.parameters(), actor0, strict=True))
+        same_target = all(
+            torch.equal(p, q) for p, q in zip(agent.critic_target.parameters(), target0, strict=True)
+        )
+        assert same_actor == same_target
+        moved.append(not same_actor)
+        actor0 = [p.clone() for p in agent.actor.parameters()]
+        target0 = [p.clone() for p in agent.critic_target.parameters()]
+    assert moved == [False, False, True, False, False, True]
+    # where the delay stands is part of the checkpoint
+    state = agent.state_dict()
+    other = agent_for(*TD3, "agent.actor_delay=3")
+    other.load_state_dict(state)
+    assert other.updater.updates == 6
+
+
+def test_scheduled_exploration_anneals_sigma_with_the_frame_count():
+    from ddpg_cli.agent.noise import make_schedule
+    from ddpg_cli.config import typed
+
+    cfg = typed(
+        compose(["noise=gaussian", "noise.sigma=1.0", "noise.sigma_end=0.1", "noise.schedule_frames=1000"])
+    )
+    schedule = make_schedule(cfg.noise)
+    assert schedule is not None
+    assert [schedule(f) for f in (0, 500, 1000, 5000)] == pytest.approx([1.0, 0.55, 0.1, 0.1])
+    assert make_schedule(typed(compose([])).noise) is None  # off unless asked for
+
+
+def test_scheduled_exploration_in_a_run_and_after_a_resume(tmp_path):
+    from ddpg_cli.train import Trainer
+
+    overrides = [
+        "env=pendulum",
+        "noise=ou",
+        "noise.sigma=0.8",
+        "noise.sigma_end=0.2",
+        "noise.schedule_frames=600",
+        "agent.warmup_frames=100",
+        "train.frames=400",
+        "eval.every=400",
+        "eval.episodes=1",
+        "checkpoint.every=200",
+        "logger.progress=false",
+        "logger.tensorboard=false",
+        "network.hidden_sizes=[32,32]",
+    ]
+    trainer = Trainer(compose(overrides), tmp_path)
+    trainer.run()
+    assert trainer.noise.sigma == pytest.approx(0.8 - 0.6 * 399 / 600)  # the last action's frame
+    resumed = Trainer(compose([*overrides, "train.frames=800"]), tmp_path)
+    resumed.restore()
+    assert resumed.frame == 400
+    resumed.select_action(np.zeros(3, np.float32))
+    assert resumed.noise.sigma == pytest.approx(0.8 - 0.6 * 400 / 600)  # goes on from its frame
+
+
+def test_the_input_trunk_and_orthogonal_init():
+    from ddpg_cli.agent.networks import build_networks
+    from ddpg_cli.config import typed
+
+    cfg = typed(
+        compose(["network.batch_norm=false", "network.trunk_dim=50", "network.init=orthogonal", *TD3])
+    )
+    actor, critic = build_networks(cfg.network, (OBS,), ACT, critics=2)
+    for seq in (actor.net, *(h.state_net for h in critic.heads)):
+        assert isinstance(seq[0], nn.Linear) and seq[0].out_features == 50
+        assert isinstance(seq[1], nn.LayerNorm) and isinstance(seq[2], nn.Tanh)
+    for m in [*actor.modules(), *critic.modules()]:
+        if isinstance(m, nn.Linear):
+            w = m.weight if m.weight.shape[0] <= m.weight.shape[1] else m.weight.T
+            torch.testing.assert_close(w @ w.T, torch.eye(w.shape[0]), atol=1e-5, rtol=0)
+            assert torch.count_nonzero(m.bias) == 0
+    out = actor(torch.randn(4, OBS))
+    assert out.shape == (4, ACT) and critic(torch.randn(4, OBS), out).shape == (2, 4)
+
+
+@pytest.mark.parametrize(
+    "override", ["agent.critics=2", "agent.target_noise=0.2", "agent.actor_delay=2", "network.trunk_dim=50"]
+)
+def test_the_fused_update_refuses_what_it_does_not_compute(override):
+    from ddpg_cli.config import typed
+    from ddpg_cli.errors import UserError
+
+    with pytest.raises(
+        UserError, match=f"agent.update=fused computes DDPG's own update; {override.split('=')[0]}"
+    ):
+        typed(compose([override]))
+    typed(compose([override, "agent.update=autograd"]))  # runs through autograd
+
+
+def test_decay_scope_with_twin_critics_spares_each_output_layer():
+    from ddpg_cli.agent.networks import Critics, decayed
+
+    agent = agent_for(*TD3, "agent.critics=2")
+    assert isinstance(agent.critic, Critics)
+    names = [n for n, _ in agent.critic.named_parameters()]
+    flags = dict(zip(names, decayed(agent.critic, "hidden_weights"), strict=True))
+    assert not flags["heads.0.joint_net.2.weight"] and not flags["heads.1.joint_net.2.weight"]
+    assert flags["heads.0.state_net.0.weight"] and flags["heads.1.joint_net.0.weight"]
