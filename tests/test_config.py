@@ -105,7 +105,7 @@ def test_unknown_key_fails_at_compose():
     "override, message",
     [
         ("+agent.no_such_key=3", "unknown config key 'agent.no_such_key'"),
-        ("+agent.critic_lr2=3", "did you mean critic_lr?"),
+        ("+agent.critic_lr2=3", "did you mean critic_lr"),
         ("+no_such_group_key=1", "unknown config key 'no_such_group_key'"),
     ],
 )
