@@ -1,0 +1,8 @@
+- seed=0
+- env=cartpole_swingup
+- train.steps=1000000
+- eval.every=50000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=False
+- logger.tensorboard=False
