@@ -269,15 +269,15 @@ def test_failed_start_marks_the_run_dir(ddpg_here, tmp_path):
     assert status["status"] == "failed" and "agent.tau=0" in status["error"]
 
 
-def test_eval_user_errors(tiny_run, tmp_path):
-    line = one_error_line(run_ddpg(["eval", f"checkpoint={tmp_path}/missing.pt"], tmp_path))
+def test_eval_user_errors(ddpg_here, tiny_run, tmp_path):
+    line = one_error_line(ddpg_here(["eval", f"checkpoint={tmp_path}/missing.pt"]))
     assert "checkpoint not found" in line
     junk = tmp_path / "junk.pt"
     junk.write_bytes(os.urandom(256))
-    line = one_error_line(run_ddpg(["eval", f"checkpoint={junk}"], tmp_path))
+    line = one_error_line(ddpg_here(["eval", f"checkpoint={junk}"]))
     assert "junk.pt" in line
     ckpt = tiny_run() / "checkpoints" / "last.pt"  # Pendulum-v1: 3 obs, 1 action
     line = one_error_line(
-        run_ddpg(["eval", f"checkpoint={ckpt}", "env.suite=dm_control", "env.id=cheetah-run"], tmp_path)
+        ddpg_here(["eval", f"checkpoint={ckpt}", "env.suite=dm_control", "env.id=cheetah-run"])
     )
     assert "checkpoint expects observations (3,)" in line and "(17,)" in line

@@ -268,14 +268,14 @@ def test_prioritized_n_step_run_resumes_to_the_same_curve(tmp_path):
     assert curve(run_dir) == curve(tmp_path / "ref")
 
 
-def test_bad_buffer_values_are_one_line_errors(tmp_path):
+def test_bad_buffer_values_are_one_line_errors(ddpg_here, tmp_path):
     for override, key in (
         ("buffer.n_step=0", "buffer.n_step"),
         ("buffer.beta0=1.5", "buffer.beta0"),
         ("buffer.kind=ranked", "buffer.kind"),
     ):
-        proc = run_ddpg(["train", "env=pendulum", override, f"hydra.run.dir={tmp_path}/x"], tmp_path)
-        assert proc.returncode == 2 and key in proc.stderr, proc.stderr[-2000:]
+        code, stderr = ddpg_here(["train", "env=pendulum", override, f"hydra.run.dir={tmp_path}/x"])
+        assert code == 2 and key in stderr, stderr[-2000:]
 
 
 # ---- the device-replay path (what device=cuda and agent.cudagraphs use), run on the CPU --
