@@ -226,6 +226,29 @@ def table(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def intervals(results: list[dict]) -> str:
+    """stats.md: per task, each implementation's IQM of the final evals with a 95%
+    stratified-bootstrap interval, and P(ours > SB3) with its interval (rliable)."""
+    from ddpg_cli import stats
+
+    lines = [
+        "| task | ours: IQM [95% CI] | SB3: IQM [95% CI] | P(ours > SB3) [95% CI] |",
+        "|---|---|---|---|",
+    ]
+    for task in sorted({r["task"] for r in results}):
+        finals = {
+            impl: [r["curve"][-1][1] for r in results if r["task"] == task and r["impl"] == impl]
+            for impl in ("ours", "sb3")
+        }
+        cells = []
+        for impl in ("ours", "sb3"):
+            point, low, high = stats.iqm_ci(stats.complete([finals[impl]]))
+            cells.append(f"{point:.0f} [{low:.0f}, {high:.0f}]")
+        p, low, high = stats.improvement_ci(stats.complete([finals["ours"]]), stats.complete([finals["sb3"]]))
+        lines.append(f"| {task} | {cells[0]} | {cells[1]} | {p:.2f} [{low:.2f}, {high:.2f}] |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", default=",".join(TASKS))
@@ -238,12 +261,20 @@ def main() -> None:
         help="the ddpg executable to compare (default: beside this python)",
     )
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "parity")
+    parser.add_argument(
+        "--stats-only", action="store_true", help="only rewrite OUT/stats.md from OUT/results.json"
+    )
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--seed", type=int, help=argparse.SUPPRESS)
     parser.add_argument("--frames", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
         sb3_worker(args.worker, args.seed, args.frames, args.eval_every)
+        return
+    if args.stats_only:
+        text = intervals(json.loads((args.out / "results.json").read_text())["results"])
+        (args.out / "stats.md").write_text(text + "\n")
+        print(text)
         return
     jobs = [
         (impl, task, seed)
@@ -279,6 +310,7 @@ def main() -> None:
     print(text)
     print("\nWhat still differs:\n" + "\n".join(f"- {d}" for d in DIFFERENCES))
     (args.out / "table.md").write_text(text + "\n")
+    (args.out / "stats.md").write_text(intervals(results) + "\n")
     plot(results, args.out)
     from importlib.metadata import version
 
