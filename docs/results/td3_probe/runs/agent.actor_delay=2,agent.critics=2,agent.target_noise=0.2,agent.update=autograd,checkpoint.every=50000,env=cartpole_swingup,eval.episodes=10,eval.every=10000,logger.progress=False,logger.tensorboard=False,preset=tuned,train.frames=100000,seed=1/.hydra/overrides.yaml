@@ -1,0 +1,13 @@
+- seed=1
+- env=cartpole_swingup
+- preset=tuned
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=50000
+- logger.progress=False
+- logger.tensorboard=False
+- agent.update=autograd
+- agent.critics=2
+- agent.target_noise=0.2
+- agent.actor_delay=2

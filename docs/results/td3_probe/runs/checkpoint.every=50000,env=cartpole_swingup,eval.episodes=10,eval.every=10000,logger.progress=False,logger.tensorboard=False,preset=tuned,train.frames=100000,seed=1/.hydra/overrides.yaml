@@ -1,0 +1,9 @@
+- seed=1
+- env=cartpole_swingup
+- preset=tuned
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=50000
+- logger.progress=False
+- logger.tensorboard=False
