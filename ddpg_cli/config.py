@@ -41,6 +41,16 @@ def check_choice(key: str, value, allowed: tuple[str, ...]) -> None:
         raise UserError(f"{key}='{value}' is not allowed; choose one of: {', '.join(allowed)}")
 
 
+def check_update(update: str, net_kind: str) -> None:
+    """agent.update names a known implementation that can run these networks."""
+    check_choice("agent.update", update, tuple(Update))
+    if update == Update.fused and net_kind != NetworkKind.mlp:
+        raise UserError(
+            f"agent.update=fused is written for MLP networks, not network.kind={net_kind}; "
+            "use agent.update=autograd or agent.update=compiled"
+        )
+
+
 class Suite(StrEnum):
     dm_control = "dm_control"
     gym = "gym"
@@ -358,11 +368,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         """What involves more than one group."""
-        if self.agent.update == Update.fused and self.network.kind != NetworkKind.mlp:
-            raise UserError(
-                f"agent.update=fused is written for MLP networks, not network.kind={self.network.kind}; "
-                "use agent.update=autograd or agent.update=compiled"
-            )
+        check_update(str(self.agent.update), str(self.network.kind))
         beyond = [
             name
             for name, on in (

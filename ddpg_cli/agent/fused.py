@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from ddpg_cli.agent.networks import decayed
-from ddpg_cli.agent.update import Nets, Settings, adam_state, split_like
+from ddpg_cli.agent.update import Nets, Settings, adam_state, batch_args, split_like
 from ddpg_cli.errors import UserError
 
 aten = torch.ops.aten
@@ -323,15 +323,7 @@ class FusedUpdate:
         return forward(joint_plan, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
 
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        return self.step(
-            batch["obs"],
-            batch["action"],
-            batch["reward"],
-            batch["next_obs"],
-            batch["terminated"],
-            batch.get("discount"),
-            batch.get("weights"),
-        )
+        return self.step(*batch_args(batch))
 
     def step(
         self, obs, action, reward, next_obs, terminated, discount=None, weights=None

@@ -8,15 +8,12 @@ from U[-final_init, final_init], all others from U[-1/sqrt(f), 1/sqrt(f)] with f
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    from ddpg_cli.config import NetworkConfig
-
 import math
 
 import torch
 from torch import nn
+
+from ddpg_cli.config import DecayScope, NetworkConfig
 
 
 def fan_in_init_(layer: nn.Linear | nn.Conv2d) -> None:
@@ -194,7 +191,7 @@ class ConvCritic(nn.Module):
         return self.head(torch.cat([self.encoder(obs), action], dim=-1)).squeeze(-1)
 
 
-DECAY_SCOPES = ("all", "weights", "hidden_weights")
+DECAY_SCOPES = tuple(DecayScope)
 """Which critic parameters `agent.critic_weight_decay` shrinks (see `decayed`)."""
 
 

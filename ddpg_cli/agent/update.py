@@ -26,12 +26,11 @@ import torch.nn.functional as F
 from torch import nn
 
 from ddpg_cli.agent.networks import Critics, decayed
+from ddpg_cli.config import check_update
 from ddpg_cli.errors import UserError
 
 STATS = ("critic_loss", "actor_loss", "q_mean")
 """What an update returns first, in this order, as one tensor."""
-
-UPDATES = ("autograd", "fused", "compiled")
 
 
 def update_kind(agent_cfg: AgentConfig, net_kind: str) -> str:
@@ -42,14 +41,15 @@ def update_kind(agent_cfg: AgentConfig, net_kind: str) -> str:
     if callable(value):  # a DictConfig's own .update method: the config was never typed
         raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
     kind = str(value)
-    if kind not in UPDATES:
-        raise UserError(f"agent.update={kind} is not one of {', '.join(UPDATES)}")
-    if kind == "fused" and net_kind != "mlp":
-        raise UserError(
-            f"agent.update=fused is written for MLP networks, not network.kind={net_kind}; "
-            "use agent.update=autograd or agent.update=compiled"
-        )
+    check_update(kind, net_kind)
     return kind
+
+
+def batch_args(batch: dict[str, torch.Tensor]) -> tuple:
+    """A batch as an update step's arguments: obs, action, reward, next_obs, terminated, and
+    the optional discount (n-step) and weights (prioritized)."""
+    keys = ("obs", "action", "reward", "next_obs", "terminated")
+    return (*(batch[k] for k in keys), batch.get("discount"), batch.get("weights"))
 
 
 @dataclass(frozen=True)
@@ -203,15 +203,7 @@ class AutogradUpdate:
         self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
 
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-        td_error = self._critic_step(
-            batch["obs"],
-            batch["action"],
-            batch["reward"],
-            batch["next_obs"],
-            batch["terminated"],
-            batch.get("discount"),
-            batch.get("weights"),
-        )
+        td_error = self._critic_step(*batch_args(batch))
         self.updates += 1
         if self.updates % self.s.actor_delay == 0:
             self._actor_step(batch["obs"])
