@@ -232,8 +232,20 @@ def normalised_scores(table, randoms: dict[str, float]) -> dict[str, dict[str, l
     return norm
 
 
+def group_scores(norm: dict[str, dict[str, list[float]]]) -> dict[str, tuple[list[str], np.ndarray]]:
+    """group -> (its tasks, the (runs, tasks) matrix of its normalised scores, each task cut to
+    the fewest runs any of them has)."""
+    from ddpg_cli import stats
+
+    out = {}
+    for group in _order(list(norm)):
+        tasks = sorted(norm[group])
+        out[group] = (tasks, stats.complete([norm[group][t] for t in tasks]))
+    return out
+
+
 def statistics_rows(
-    table, randoms: dict[str, float], pairs: list[tuple[str, str]], reps: int = 2000
+    table, norm: dict[str, dict[str, list[float]]], pairs: list[tuple[str, str]], reps: int = 2000
 ) -> dict[str, list[dict]]:
     """rliable's IQM with stratified-bootstrap 95% intervals: of the final return per task
     and group, of the normalised final score per group across its tasks, and P(A > B) of
@@ -250,11 +262,8 @@ def statistics_rows(
             per_task.append(
                 {"task": task, "group": group, "runs": len(finals), "iqm": point, "low": low, "high": high}
             )
-    norm = normalised_scores(table, randoms)
     overall = []
-    for group in _order(list(norm)):
-        tasks = sorted(norm[group])
-        matrix = stats.complete([norm[group][t] for t in tasks])
+    for group, (tasks, matrix) in group_scores(norm).items():
         point, low, high = stats.iqm_ci(matrix, reps=reps)
         overall.append(
             {
@@ -278,14 +287,12 @@ def statistics_rows(
     return {"per_task": per_task, "overall": overall, "improvement": improvement}
 
 
-def draw_profiles(table, randoms: dict[str, float], out: Path) -> bool:
+def draw_profiles(norm: dict[str, dict[str, list[float]]], out: Path) -> bool:
     """profile.png: rliable performance profiles of each group's normalised final scores
     (its tasks with the fewest runs any of them has); False when no group has a score."""
     from ddpg_cli import stats
 
-    norm = normalised_scores(table, randoms)
-    scores = {g: stats.complete([norm[g][t] for t in sorted(norm[g])]) for g in _order(list(norm))}
-    scores = {g: s for g, s in scores.items() if s.size}
+    scores = {g: m for g, (_, m) in group_scores(norm).items() if m.size}
     if not scores:
         return False
     stats.draw_profiles(scores, out)
@@ -403,9 +410,10 @@ def plot(cfg) -> float:
     if absent:
         console.print(f"[yellow]note:[/] no stats.md or profile.png: {absent}")
     else:
-        write_statistics(statistics_rows(table, randoms, pairs), out_dir)
+        norm = normalised_scores(table, randoms)
+        write_statistics(statistics_rows(table, norm, pairs), out_dir)
         wrote.append(out_dir / "stats.md")
-        if draw_profiles(table, randoms, out_dir / "profile.png"):
+        if draw_profiles(norm, out_dir / "profile.png"):
             wrote.append(out_dir / "profile.png")
     console.print(f"wrote {', '.join(str(p) for p in wrote)}")
     return float(len(runs))
