@@ -61,16 +61,9 @@ def rows_of(name: str, steps: list[list[str]], tmp: Path) -> list[list[str]]:
             raise SystemExit(f"{name}: ddpg train {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
     with (run / "metrics.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
-    return [[canonical(r).get(k, "") for k in FIELDS] for r in rows]
+    from ddpg_cli.metrics import upgrade_row
 
-
-def canonical(row: dict[str, str]) -> dict[str, str]:
-    row = dict(row)
-    if "step" in row:
-        row["frame"] = row.pop("step")
-    if row.get("kind") == "eval" and "episodes" not in row:
-        row["episodes"], row["length"] = row.get("length", ""), ""
-    return row
+    return [[upgrade_row(r).get(k, "") for k in FIELDS] for r in rows]
 
 
 def main() -> None:

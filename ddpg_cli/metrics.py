@@ -46,20 +46,24 @@ def _fmt(value: Any) -> Any:
     return value
 
 
+def upgrade_row(row: dict[str, str]) -> dict[str, str]:
+    """A metrics.csv row written before the `frame` and `episodes` columns, in today's: `step`
+    is `frame`; an eval row's `length` (its number of episodes) is `episodes`."""
+    row = dict(row)
+    if "step" in row:
+        row["frame"] = row.pop("step")
+    if row.get("kind") == "eval" and "episodes" not in row:
+        row["episodes"], row["length"] = row.get("length", ""), ""
+    return row
+
+
 def upgrade_csv(path: Path) -> None:
-    """A metrics.csv written before the `frame` and `episodes` columns (a run being resumed),
-    rewritten in today's columns: `step` is `frame`; an eval row's `length` (its number of
-    episodes) is `episodes`."""
+    """An older metrics.csv (a run being resumed) rewritten in today's columns (`upgrade_row`)."""
     with path.open(newline="") as f:
         reader = csv.DictReader(f)
         if reader.fieldnames == CSV_COLUMNS:
             return
-        rows = list(reader)
-    for row in rows:
-        if "step" in row:
-            row["frame"] = row.pop("step")
-        if row.get("kind") == "eval" and "episodes" not in row:
-            row["episodes"], row["length"] = row.get("length", ""), ""
+        rows = [upgrade_row(r) for r in reader]
     tmp = path.with_suffix(".csv.tmp")
     with tmp.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
