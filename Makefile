@@ -48,7 +48,7 @@ $(BENCH_STAMP): pyproject.toml
 	test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
 	$(BENCH_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(BENCH_VENV)/bin/python -m pip install --quiet "$(TORCH)"
-	$(BENCH_VENV)/bin/python -m pip install --quiet -e . "stable-baselines3==2.9.2" "shimmy[dm-control]==2.0.1"
+	$(BENCH_VENV)/bin/python -m pip install --quiet -e ".[stats]" "stable-baselines3==2.9.2" "shimmy[dm-control]==2.0.1"
 	touch $(BENCH_STAMP)
 
 bench: $(BENCH_STAMP)
