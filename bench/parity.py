@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -28,6 +27,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from datetime import date
 from pathlib import Path
+
+from machine import cpu_model
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen: no display here
 ROOT = Path(__file__).resolve().parent.parent
@@ -44,13 +45,6 @@ DIFFERENCES = [
     "random streams: the same seed numbers, but each implementation draws its warm-up "
     "actions, noise, minibatches and initial weights from its own generators",
 ]
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
 
 
 def ours(task: str, seed: int, frames: int, every: int, ddpg: str) -> list[tuple[int, float]]:

@@ -28,6 +28,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from machine import cpu_model
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results" / "throughput.json"
 EPISODE = {"pendulum": 200, "cartpole_swingup": 1000}
@@ -385,11 +387,7 @@ def machine() -> dict:
         info["stable_baselines3"] = stable_baselines3.__version__
     except ImportError:
         pass
-    try:
-        with open("/proc/cpuinfo") as f:
-            info["cpu"] = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    info["cpu"] = cpu_model()
     return info
 
 
