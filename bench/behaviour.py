@@ -8,8 +8,10 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
     .venv/bin/python bench/behaviour.py --write   # record bench/results/behaviour.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
 
-The record keeps each run's rows (without the timing columns), so a difference is shown as
-the first row that differs. Rows are read by column name into one fixed order, so renamed
+The record names the machine it was made on (CPU, torch): float rounding can differ
+between CPUs, so a difference on another CPU is not by itself a change of behaviour; re-record
+the reference there from the commit before the change. The record keeps each run's rows
+(without the timing columns), so a difference is shown as the first row that differs. Rows are read by column name into one fixed order, so renamed
 columns compare as the same (`step` is `frame`; an eval row's episode count, once in
 `length`, is `episodes`).
 """
@@ -24,6 +26,8 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from machine import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "bench" / "results" / "behaviour.json"
@@ -66,6 +70,12 @@ def rows_of(name: str, steps: list[list[str]], tmp: Path) -> list[list[str]]:
     return [[upgrade_row(r).get(k, "") for k in FIELDS] for r in rows]
 
 
+def machine() -> dict[str, str]:
+    import torch
+
+    return {"cpu": cpu_model(), "torch": torch.__version__}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="record instead of compare")
@@ -73,12 +83,17 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         got = {name: rows_of(name, steps, Path(tmp)) for name, steps in CONFIGS.items()}
+    here = machine()
     if args.write:
         args.record.parent.mkdir(parents=True, exist_ok=True)
-        args.record.write_text(json.dumps(got) + "\n")
+        args.record.write_text(json.dumps({"machine": here, "runs": got}) + "\n")
         print(f"recorded {', '.join(f'{k} ({len(v)} rows)' for k, v in got.items())} in {args.record}")
         return
-    want = json.loads(args.record.read_text())
+    record = json.loads(args.record.read_text())
+    want, there = record["runs"], record["machine"]
+    print(f"recorded on {there['cpu']} (torch {there['torch']}); now {here['cpu']} (torch {here['torch']})")
+    if there != here:
+        print("  another machine: a difference may be float rounding, not behaviour")
     failed = False
     for name, rows in got.items():
         ref = want.get(name)
