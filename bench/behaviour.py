@@ -11,9 +11,9 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
 The record names the machine it was made on (CPU, torch): float rounding can differ
 between CPUs, so a difference on another CPU is not by itself a change of behaviour; re-record
 the reference there from the commit before the change. The record keeps each run's rows
-(without the timing columns), so a difference is shown as the first row that differs. Rows are read by column name into one fixed order, so renamed
-columns compare as the same (`step` is `frame`; an eval row's episode count, once in
-`length`, is `episodes`).
+(without the timing columns), so a difference is shown as the first row that differs. Rows
+are read by column name into one fixed order, so renamed columns compare as the same (`step`
+is `frame`; an eval row's episode count, once in `length`, is `episodes`).
 """
 
 from __future__ import annotations
