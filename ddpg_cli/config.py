@@ -116,6 +116,11 @@ class BNScope(StrEnum):
     input = "input"
 
 
+class Precision(StrEnum):
+    fp32 = "fp32"
+    bf16 = "bf16"
+
+
 class BootstrapBN(StrEnum):
     train = "train"
     eval = "eval"
@@ -189,6 +194,11 @@ class AgentConfig:
     hand, the same arithmetic, ~1.4x faster on a CPU), `autograd` (autograd + torch.optim,
     the reference; what conv networks use) or `compiled` (the autograd update under
     torch.compile)."""
+    precision: Precision = Precision.fp32
+    """The update's matmuls: `fp32`, or `bf16` (agent.update=fused: the wide hidden layers
+    multiply in bf16 on AMX / AVX512-BF16 units; weights, gradients, Adam state and
+    batch-norm statistics stay fp32, and acting is fp32). Where it cannot apply (no bf16
+    units, another update) the run says so in one line and multiplies in fp32."""
     cudagraphs: bool = False
     """device=cuda: capture replay sampling + the fused update as one CUDA graph."""
     critics: int = 1

@@ -110,6 +110,11 @@ def check_population(cfg: TrainConfig) -> None:
     beyond = fused_unsupported(cfg.agent, cfg.network)
     if beyond:
         raise UserError(f"population.size>1 runs DDPG's fused update, not {', '.join(beyond)}")
+    if str(cfg.agent.precision) != "fp32":
+        raise UserError(
+            "population.size>1 multiplies in fp32 (agent.precision=bf16 is a single run's fused "
+            "update): set agent.precision=fp32"
+        )
 
 
 class Population:

@@ -12,4 +12,6 @@ updates_per_step: 1
 target_networks: true
 # How the update is computed, not what: fused (MLP only) is the autograd one by hand.
 update: fused
+# fp32 (the paper's) or bf16: the fused update's hidden-layer products on bf16 matrix units
+precision: fp32
 cudagraphs: false

@@ -27,13 +27,14 @@ if TYPE_CHECKING:
     from ddpg_cli.config import AgentConfig, NetworkConfig
 
 import copy
+from dataclasses import replace
 
 import numpy as np
 import torch
 from torch import nn
 
 from ddpg_cli.agent.networks import build_networks
-from ddpg_cli.agent.update import STATS, AutogradUpdate, Nets, Settings, update_kind
+from ddpg_cli.agent.update import STATS, AutogradUpdate, Nets, Settings, precision_of, update_kind
 
 __all__ = ["DDPG", "STATS"]
 
@@ -68,7 +69,10 @@ class DDPG:
             nets = Nets(self.actor, self.critic, self.actor_target, self.critic_target)
         else:
             nets = Nets(self.actor, self.critic)
-        settings = Settings.of(agent_cfg)
+        settings = replace(
+            Settings.of(agent_cfg), precision=precision_of(agent_cfg, self.update_kind, device)
+        )
+        self.precision = settings.precision
         if self.update_kind == "fused":
             from ddpg_cli.agent.fused import FusedUpdate
 
@@ -131,10 +135,12 @@ class DDPG:
     def load_state_dict(self, state: dict, actor_only: bool = False) -> None:
         if actor_only:
             self.actor.load_state_dict(state["actor"])
-            return
-        for name, m in self.modules().items():
-            m.load_state_dict(state[name])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
-        if hasattr(self.updater, "updates"):
-            self.updater.updates = int(state.get("updates", 0))
+        else:
+            for name, m in self.modules().items():
+                m.load_state_dict(state[name])
+            self.actor_opt.load_state_dict(state["actor_opt"])
+            self.critic_opt.load_state_dict(state["critic_opt"])
+            if hasattr(self.updater, "updates"):
+                self.updater.updates = int(state.get("updates", 0))
+        if hasattr(self.updater, "parameters_written"):  # a bf16 copy follows the masters
+            self.updater.parameters_written()

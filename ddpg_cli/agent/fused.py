@@ -32,6 +32,11 @@ from ddpg_cli.agent.update import Nets, Settings, adam_state, batch_args, split_
 from ddpg_cli.errors import UserError
 
 aten = torch.ops.aten
+BF16 = torch.bfloat16
+# agent.precision=bf16 multiplies in bf16 only the layers with at least this many inputs and
+# outputs (the 400x300 hidden layers): below it a bf16 product saves less than its casts
+# cost, and the critic's output layer stays fp32, so that Q is not rounded to 8 bits.
+BF16_MIN_WIDTH = 64
 
 
 class Layer:
@@ -49,6 +54,8 @@ class Layer:
         "num_batches_tracked",
         "momentum",
         "eps",
+        "w16",
+        "b16",
     )
     weight: torch.Tensor
     bias: torch.Tensor
@@ -59,9 +66,12 @@ class Layer:
     num_batches_tracked: torch.Tensor
     momentum: float
     eps: float
+    w16: torch.Tensor | None
+    b16: torch.Tensor  # set with w16
 
     def __init__(self, kind: str, m: nn.Module | None = None) -> None:
         self.kind = kind
+        self.w16 = None  # bf16 views of weight and bias (agent.precision=bf16), see low_precision_
         if m is None:
             return
         t = cast(Any, m)  # a Linear or BatchNorm1d: its attributes are tensors
@@ -108,13 +118,40 @@ def flatten_(modules: list[nn.Module], with_grad: bool) -> tuple[torch.Tensor, t
     return flat, grad
 
 
+def low_precision_(plans: list[list[Layer]], flat: torch.Tensor) -> torch.Tensor | None:
+    """Give the wide linear layers of `plans` (parameters in `flat`) bf16 views of their
+    weight and bias, into a bf16 copy of `flat` that is returned (None: no layer is wide
+    enough). The caller refreshes the copy whenever `flat` changes."""
+    wide = [
+        layer
+        for plan in plans
+        for layer in plan
+        if layer.kind == "linear" and min(layer.weight.shape) >= BF16_MIN_WIDTH
+    ]
+    if not wide:
+        return None
+    flat16 = flat.to(BF16)
+    base = flat.storage_offset()
+    for layer in wide:
+        for name in ("weight", "bias"):
+            t = getattr(layer, name)
+            view = flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
+            setattr(layer, "w16" if name == "weight" else "b16", view)
+    return flat16
+
+
 def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> torch.Tensor:
     """Run `plan` in train mode (batch norm updates its running statistics); with `tape`,
     keep what the backward pass needs."""
     for layer in plan:
         kind = layer.kind
         if kind == "linear":
-            y = torch.addmm(layer.bias, x, layer.weight.t())
+            if layer.w16 is not None:  # the product in bf16, what follows it in fp32
+                x = x.to(BF16)
+                y = torch.addmm(layer.b16, x, layer.w16.t()).float()
+            else:
+                x = x.to(layer.weight.dtype)
+                y = torch.addmm(layer.bias, x, layer.weight.t())
         elif kind == "bn":
             y, mean, invstd = aten.native_batch_norm(
                 x,
@@ -139,12 +176,16 @@ def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> tor
     return x
 
 
-def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
-    """Run `plan` in eval mode (batch norm from running statistics), as module.eval() would."""
+def forward_eval(plan: list[Layer], x: torch.Tensor, low: bool = True) -> torch.Tensor:
+    """Run `plan` in eval mode (batch norm from running statistics), as module.eval() would;
+    with `low`, the layers that have bf16 weights multiply in bf16 (else all in fp32)."""
     for layer in plan:
         kind = layer.kind
         if kind == "linear":
-            x = torch.addmm(layer.bias, x, layer.weight.t())
+            if low and layer.w16 is not None:
+                x = torch.addmm(layer.b16, x.to(BF16), layer.w16.t()).float()
+            else:
+                x = torch.addmm(layer.bias, x.to(layer.weight.dtype), layer.weight.t())
         elif kind == "bn":
             x = aten.native_batch_norm(
                 x, layer.weight, layer.bias, layer.running_mean, layer.running_var, False, 0.0, layer.eps
@@ -168,12 +209,18 @@ def backward(
         kind = layer.kind
         x, y = tape.pop()
         if kind == "linear":
+            # x is the input as the forward pass multiplied it (bf16 where w16 is set)
+            weight = layer.weight if layer.w16 is None else layer.w16
+            grad = grad.to(x.dtype)
             if param_grads:
-                torch.mm(grad.t(), x, out=layer.weight_grad)
-                torch.sum(grad, 0, out=layer.bias_grad)
+                if layer.w16 is None:
+                    torch.mm(grad.t(), x, out=layer.weight_grad)
+                else:  # the product in bf16, the gradient kept in fp32
+                    layer.weight_grad.copy_(torch.mm(grad.t(), x))
+                torch.sum(grad, 0, dtype=layer.bias_grad.dtype, out=layer.bias_grad)
             if i == 0:
-                return None if input_cols is None else grad.mm(layer.weight[:, input_cols])
-            grad = grad.mm(layer.weight)
+                return None if input_cols is None else grad.mm(weight[:, input_cols])
+            grad = grad.mm(weight)
         elif kind == "bn":
             mean, invstd = tape.pop()
             need_input = not (i == 0 and input_cols is None)
@@ -196,9 +243,9 @@ def backward(
                 return gx
             grad = gx
         elif kind == "relu":
-            grad = aten.threshold_backward(grad, y, 0)
+            grad = aten.threshold_backward(grad.to(y.dtype), y, 0)
         else:
-            grad = aten.tanh_backward(grad, y)
+            grad = aten.tanh_backward(grad.to(y.dtype), y)
     return grad
 
 
@@ -340,11 +387,26 @@ class FusedUpdate:
             else None
         )
         self.stats = torch.zeros(3, device=device)
+        # agent.precision=bf16: a bf16 copy of the online parameters for the wide layers'
+        # products, refreshed after each Adam step and by `parameters_written`. The targets
+        # stay fp32: each of their weights is read once an update, which saves less than
+        # its cast costs.
+        self.n_actor = n_actor
+        self.flat16 = None
+        if settings.precision == "bf16":
+            self.flat16 = low_precision_(
+                [self.actor_plan, self.critic_state_plan, self.critic_joint_plan], self.flat
+            )
+
+    def parameters_written(self) -> None:
+        """Call after writing the online parameters from outside (a checkpoint load)."""
+        if self.flat16 is not None:
+            self.flat16.copy_(self.flat)
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """mu(s) as the actor in eval mode computes it, without autograd or module calls."""
         with torch.no_grad():
-            return forward_eval(self.actor_plan, obs)
+            return forward_eval(self.actor_plan, obs, low=False)
 
     def _q(self, state_plan, joint_plan, obs, action, tape_state=None, tape_joint=None):
         h = forward(state_plan, obs, tape_state)
@@ -375,6 +437,8 @@ class FusedUpdate:
             assert g_h is not None  # input_cols given: the input's gradient comes back
             backward(self.critic_state_plan, tape_s, g_h, None)
             self.critic_opt.step()
+            if self.flat16 is not None:
+                self.flat16[self.n_actor :].copy_(self.flat[self.n_actor :])
 
             # actor: grad of -mean Q(s, mu(s)) through the updated critic, actor weights only
             tape_a: list = []
@@ -387,6 +451,8 @@ class FusedUpdate:
             assert g_a is not None
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()
+            if self.flat16 is not None:
+                self.flat16[: self.n_actor].copy_(self.flat[: self.n_actor])
 
             if self.targets:
                 self.target_flat.lerp_(self.flat, self.tau)

@@ -13,6 +13,7 @@ of the network, in the order of `module.parameters()` (`adam_state`).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -55,6 +56,35 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
     return kind
 
 
+def bf16_units() -> str | None:
+    """The CPU's bf16 matrix units, as /proc/cpuinfo names them (amx_bf16, avx512_bf16), or
+    None where it has neither (or does not say)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        return None
+    return next((f for f in ("amx_bf16", "avx512_bf16") if f in flags), None)
+
+
+def precision_of(agent_cfg: AgentConfig, kind: str, device: torch.device) -> str:
+    """The precision this run's update multiplies in: agent.precision, or fp32 (said in one
+    line) where bf16 cannot apply."""
+    want = str(agent_cfg.precision)
+    if want == "fp32":
+        return want
+    why = None
+    if kind != "fused":
+        why = f"it is a path of agent.update=fused, and this run's update is {kind}"
+    elif device.type == "cpu" and bf16_units() is None:
+        why = "this CPU has no bf16 matrix units (neither amx_bf16 nor avx512_bf16)"
+    if why is None:
+        return want
+    from ddpg_cli.metrics import console
+
+    console.print(f"agent.precision=bf16: {why}; this run multiplies in fp32")
+    return "fp32"
+
+
 def batch_args(batch: dict[str, torch.Tensor]) -> tuple:
     """A batch as an update step's arguments: obs, action, reward, next_obs, terminated, and
     the optional discount (n-step) and weights (prioritized)."""
@@ -93,6 +123,7 @@ class Settings:
     target_noise_clip: float = 0.5
     actor_delay: int = 1
     bootstrap_bn: str = "train"
+    precision: str = "fp32"
 
     @classmethod
     def of(cls, agent_cfg: AgentConfig) -> Settings:
@@ -108,6 +139,7 @@ class Settings:
             target_noise_clip=float(agent_cfg.target_noise_clip),
             actor_delay=int(agent_cfg.actor_delay),
             bootstrap_bn=str(agent_cfg.bootstrap_bn),
+            precision=str(agent_cfg.precision),
         )
 
 
