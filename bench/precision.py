@@ -73,8 +73,19 @@ def main() -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"agent.precision, Pendulum-v1, 1 thread, medians of {args.pairs} ({units or 'no bf16 units'})")
-    for col in ("settings", "batch norm", "fp32 SPS", "bf16 SPS", "SB3 SPS", "bf16/fp32", "bf16/SB3", "fp32/SB3"):
+    table = Table(
+        title=f"agent.precision, Pendulum-v1, 1 thread, medians of {args.pairs} ({units or 'no bf16 units'})"
+    )
+    for col in (
+        "settings",
+        "batch norm",
+        "fp32 SPS",
+        "bf16 SPS",
+        "SB3 SPS",
+        "bf16/fp32",
+        "bf16/SB3",
+        "fp32/SB3",
+    ):
         table.add_column(col, justify="left" if col == "settings" else "right")
     for r in results:
         table.add_row(

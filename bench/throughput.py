@@ -10,9 +10,15 @@ buffer the same way (ours only). A run's steps/s (SPS) is measured over the same
 env steps in both: from the end of the first episode after warm-up to the end of the run,
 so start-up, warm-up, evaluation and checkpoints are outside it.
 
-The limit of a row is 1 / (env step + actor at batch 1 + sample and update), each timed alone
-in one process with the same settings and the project's fastest update (agent.update=fused);
-the table shows our SPS as a fraction of it. Results: bench/results/throughput.json.
+The limit of a row is what one core could do if the update had no overhead at all:
+1 / (env step + actor at batch 1 + the update's matrix products), each timed alone in one
+process with the same settings. The products are those agent.update=fused calls in one
+update (recorded with a dispatch mode: every mm / addmm with its shapes, strides and
+dtypes), replayed back to back on fresh tensors; the rest of an update (batch norm,
+elementwise, Adam, sampling, dispatch) is the overhead the limit leaves out. The limit is
+measured once in every pair, between ours and SB3, so that a drifting machine moves both;
+the table shows our SPS as a fraction of the pairs' median limit, and the fused update's
+own time beside it. Results: bench/results/throughput.json.
 """
 
 from __future__ import annotations
@@ -218,7 +224,66 @@ def limit_worker(args) -> None:
     device = torch.device("cpu")
     median_us(lambda: agent.update(buffer.sample(args.batch, device)), 100, 1)  # warm
     update_us = median_us(lambda: agent.update(buffer.sample(args.batch, device)), 300)
-    print(json.dumps({"env_us": env_us, "act_us": act_us, "update_us": update_us}))
+    products = update_products(lambda: agent.update(buffer.sample(args.batch, device)))
+    median_us(products, 50, 1)  # warm
+    matmul_us = median_us(products, 300)
+    print(
+        json.dumps(
+            {
+                "env_us": env_us,
+                "act_us": act_us,
+                "update_us": update_us,
+                "matmul_us": matmul_us,
+                "matmuls": len(products.calls),  # type: ignore[attr-defined]
+            }
+        )
+    )
+
+
+def update_products(update):
+    """The matrix products one call of `update` makes, as a function that runs just them
+    (same ops, shapes, strides and dtypes, on fresh tensors)."""
+    import torch
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    aten = torch.ops.aten
+    products = {aten.mm.default, aten.mm.out, aten.addmm.default, aten.addmm.out, aten.bmm.default}
+    products |= {aten.baddbmm.default}
+
+    def spec(a):
+        return ("tensor", a.shape, a.stride(), a.dtype) if isinstance(a, torch.Tensor) else a
+
+    def fresh(a):
+        if not (isinstance(a, tuple) and a and a[0] == "tensor"):
+            return a
+        _, shape, stride, dtype = a
+        size = 1 + sum((n - 1) * st for n, st in zip(shape, stride, strict=True))
+        return torch.randn(size).to(dtype).as_strided(shape, stride)
+
+    class Record(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.calls: list = []
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            kwargs = kwargs or {}
+            if func in products:
+                self.calls.append((func, [spec(a) for a in args], {k: spec(v) for k, v in kwargs.items()}))
+            return func(*args, **kwargs)
+
+    record = Record()
+    with record:
+        update()
+    calls = [
+        (f, [fresh(a) for a in args], {k: fresh(v) for k, v in kw.items()}) for f, args, kw in record.calls
+    ]
+
+    def run() -> None:
+        for f, args, kw in calls:
+            f(*args, **kw)
+
+    run.calls = calls  # type: ignore[attr-defined]
+    return run
 
 
 def measure_limit(row: dict, threads: int) -> dict:
@@ -240,7 +305,8 @@ def measure_limit(row: dict, threads: int) -> dict:
     ]
     out = subprocess.run(cmd, check=True, env=thread_env(threads), capture_output=True, text=True).stdout
     parts = json.loads(out.strip().splitlines()[-1])
-    parts["limit_sps"] = 1e6 / (parts["env_us"] + parts["act_us"] + parts["update_us"])
+    parts["limit_sps"] = 1e6 / (parts["env_us"] + parts["act_us"] + parts["matmul_us"])
+    parts["fused_floor_sps"] = 1e6 / (parts["env_us"] + parts["act_us"] + parts["update_us"])
     return parts
 
 
@@ -263,15 +329,25 @@ def alternate(row: dict, pairs: int, runs: dict) -> list[list[float]]:
 def measure(rows: list[dict], pairs: int, steps: int, threads: int) -> list[dict]:
     out = []
     for row in rows:
-        ours, sb3 = alternate(
+        limits: list[dict] = []
+
+        def limit_sps(r=row, store=limits) -> float:
+            store.append(measure_limit(r, threads))
+            return store[-1]["limit_sps"]
+
+        ours, _, sb3 = alternate(
             row,
             pairs,
             {
                 "ours": lambda r=row: run_ours(r, steps, threads),
+                "limit": limit_sps,
                 "SB3": lambda r=row: run_sb3(r, steps, threads),
             },
         )
-        limit = measure_limit(row, threads)
+        keys = ("env_us", "act_us", "update_us", "matmul_us", "limit_sps", "fused_floor_sps")
+        limit = {k: statistics.median(p[k] for p in limits) for k in keys}
+        limit["matmuls"] = limits[0]["matmuls"]
+        limit["limit_sps_each"] = [p["limit_sps"] for p in limits]
         ours_med, sb3_med = statistics.median(ours), statistics.median(sb3)
         out.append(
             {
@@ -334,6 +410,7 @@ def print_table(title: str, results: list[dict]) -> None:
         "env us",
         "act us",
         "update us",
+        "of it matmul us",
         "limit SPS",
         "of limit",
     ):
@@ -348,6 +425,7 @@ def print_table(title: str, results: list[dict]) -> None:
             f"{r['env_us']:.0f}",
             f"{r['act_us']:.0f}",
             f"{r['update_us']:.0f}",
+            f"{r['matmul_us']:.0f} ({r['matmuls']})",
             f"{r['limit_sps']:.0f}",
             f"{r['fraction_of_limit']:.2f}",
         )
