@@ -241,15 +241,20 @@ class NetworkConfig:
     hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
     """Units of the hidden layers; the action enters the critic at the second."""
     batch_norm: bool = True
-    """Batch norm on the state input, every actor layer and the critic layers before the action."""
+    """Batch norm, where `bn_scope` puts it (the preset: the actor's state input and layers)."""
     critic_action_layer: int = 2
     """mlp only: the critic's layer the action joins: 2 (the paper's: the first hidden layer
     sees the state alone) or 1 (state and action together at the input, as TD3's and Spinning
     Up's critics)."""
-    bn_scope: BNScope = BNScope.all
-    """mlp only, with batch_norm: where batch norm goes. `all` (the paper's: the state
-    input, every actor layer, the critic's layers before the action), `actor` or `critic`
-    (that network's as in `all`, none in the other), `input` (the state input of both only)."""
+    bn_scope: BNScope = BNScope.actor
+    """With batch_norm, where batch norm goes. `actor` (the paper preset's: the state input
+    and every layer of the actor, none in the critic: a departure from the text, which the
+    critic's batch norm keeps from learning dm_control tasks, README "Readings"), `all`
+    (the text's: the actor's and the critic's state input and layers before the action),
+    `critic` (the critic's as in `all`, none in the actor), `input` (mlp only: the state
+    input of both, nothing else). Conv networks (pixels) follow `actor`, `all` and
+    `critic` in their conv and fully connected layers. A config stored before this key
+    existed had `all`, and loads so."""
     bn_momentum: float = 0.1
     """Batch norm's running-statistics rate: running <- (1 - m) running + m batch (torch's
     default 0.1; TensorFlow's batch_norm decay 0.999 is m = 0.001)."""
@@ -619,7 +624,8 @@ def load_train_config(stored: Any) -> TrainConfig:
     """A stored train config (a checkpoint's dict, a run's .hydra/config.yaml) as TrainConfig,
     keys it lacks filled with their defaults. What older versions named otherwise is
     carried over: agent.fused / agent.compile become agent.update; a config without
-    agent.critic_weight_decay_scope decayed every critic parameter (`all`)."""
+    agent.critic_weight_decay_scope decayed every critic parameter (`all`), and one without
+    network.bn_scope had batch norm in the actor and the critic (`all`)."""
     from omegaconf import OmegaConf
 
     if not isinstance(stored, dict):
@@ -634,6 +640,7 @@ def load_train_config(stored: Any) -> TrainConfig:
         else:
             agent["update"] = "fused" if agent.get("fused", True) and net_kind == "mlp" else "autograd"
     agent.setdefault("critic_weight_decay_scope", "all")
+    data.setdefault("network", {}).setdefault("bn_scope", "all")  # batch norm in both, then
     for (group, old), (_, new) in RENAMED.items():
         section = data.get(group)
         if isinstance(section, dict) and old in section:

@@ -74,6 +74,8 @@ def test_buffer_samples_only_filled_slots():
 
 # ---- networks ---------------------------------------------------------------------------
 def test_batch_norm_placement():
+    """The paper preset: batch norm on the state input and every layer of the actor, none in
+    the critic (network.bn_scope=actor; the text's placement, `all`, is below)."""
     cfg = compose()
     actor, critic = build_networks(cfg.network, (OBS,), ACT)
     kinds = [type(m).__name__ for m in actor.net]
@@ -88,8 +90,8 @@ def test_batch_norm_placement():
         "Linear",
         "Tanh",
     ]
-    assert [type(m).__name__ for m in critic.state_net] == ["BatchNorm1d", "Linear", "BatchNorm1d", "ReLU"]
-    assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.joint_net)
+    assert [type(m).__name__ for m in critic.state_net] == ["Linear", "ReLU"]
+    assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.modules())
     # the action enters at the critic's 2nd hidden layer
     assert critic.joint_net[0].in_features == 400 + ACT
 
@@ -213,7 +215,7 @@ def test_update_matches_plain_reference(update):
                 ["agent.critic_weight_decay_scope=all"],
                 ["agent.critic_weight_decay_scope=weights", "network.batch_norm=false"],
                 ["agent.critic_weight_decay_scope=hidden_weights", "variant=dpg_bn"],
-                ["agent.reward_scale=0.1"],
+                ["agent.reward_scale=0.1", "network.bn_scope=all"],
                 ["agent.critic_weight_decay=0"],
                 ["agent.bootstrap_bn=eval"],
                 ["agent.bootstrap_bn=eval", "variant=dpg_bn"],
@@ -233,7 +235,10 @@ def test_fused_update_equals_autograd_update(overrides):
     errors to 3e-6 (bootstrapping in eval mode without targets drifts to 2.1e-6 at 1 thread).
     Left out: biases whose gradient is zero in exact arithmetic (a constant shift that the
     next batch norm removes) and which no decay moves; Adam turns their rounding-level
-    gradients into steps of up to lr, different in each implementation.
+    gradients into steps of up to lr, different in each implementation. The reward_scale case
+    keeps batch norm in the critic too: without it the tenfold smaller critic gradients
+    leave 2.6e-6 of float32 rounding in the actor after 30 updates (in float64 the two
+    updates agree to 1e-19).
     """
     fused = agent_for(*overrides, "agent.update=fused")
     plain = agent_for(*overrides, "agent.update=autograd")
@@ -274,7 +279,9 @@ def test_fused_update_equals_autograd_update(overrides):
 def test_decay_scope_shrinks_exactly_the_chosen_parameters(scope, expect):
     """One update whose TD error is exactly zero: the critic's loss gives no gradient, so
     only the L2 decay moves a critic parameter, and it moves the chosen ones toward zero."""
-    agent = agent_for(f"agent.critic_weight_decay_scope={scope}", "agent.update=autograd")
+    agent = agent_for(
+        f"agent.critic_weight_decay_scope={scope}", "agent.update=autograd", "network.bn_scope=all"
+    )
     b = random_batch()
     b["terminated"][:] = 1.0  # y = r exactly
     with torch.no_grad():
@@ -428,7 +435,7 @@ def test_optimiser_state_written_by_one_update_continues_in_the_other(first, the
 
 # ---- batch norm's readings (network.bn_momentum, network.bn_eps, agent.bootstrap_bn) ----
 def test_bn_momentum_and_eps_reach_every_batch_norm_layer():
-    agent = agent_for("network.bn_momentum=0.001", "network.bn_eps=0.001")
+    agent = agent_for("network.bn_momentum=0.001", "network.bn_eps=0.001", "network.bn_scope=all")
     nets = (agent.actor, agent.critic)
     layers = [m for net in nets for m in net.modules() if isinstance(m, nn.BatchNorm1d)]
     assert len(layers) == 5  # actor: input + 2 hidden; critic: input + its layer before the action

@@ -172,7 +172,8 @@ def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in
 
     old = to_dict(compose(["env=pendulum", "agent.tau=0.01"]))
     # keys this version added since: gone from the stored config, as in an old checkpoint
-    for group, key in (("agent", "critic_weight_decay_scope"), ("agent", "update"), ("eval", "video")):
+    keys = (("agent", "critic_weight_decay_scope"), ("agent", "update"), ("eval", "video"), ("network", "bn_scope"))
+    for group, key in keys:
         del old[group][key]
     old["logger"] = {"tensorboard": False, "progress": True}
     old["agent"]["fused"] = False
@@ -181,6 +182,7 @@ def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in
     assert cfg.agent.tau == 0.01 and cfg.env.id == "Pendulum-v1"  # what it stored
     assert cfg.agent.update == "autograd"  # agent.fused=false, as it was called then
     assert cfg.agent.critic_weight_decay_scope == "all"  # what it was trained with
+    assert cfg.network.bn_scope == "all" and compose().network.bn_scope == "actor"  # the same
     assert cfg.eval.video is False and cfg.logger.wandb is False  # defaults filled in
     assert cfg.logger.tensorboard is False
     assert to_dict(cfg)["agent"]["update"] == "autograd"  # saved again as plain strings

@@ -95,7 +95,14 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     convs = [m for m in agent.actor.modules() if isinstance(m, nn.Conv2d)]
     assert len(convs) == 3 and all(c.out_channels == 32 for c in convs)
     assert not any(isinstance(m, nn.MaxPool2d | nn.AvgPool2d) for m in agent.actor.modules())
-    assert any(isinstance(m, nn.BatchNorm2d) for m in agent.critic.modules())
+    # batch norm as network.bn_scope places it: the actor's (the preset), or both (`all`)
+    assert any(isinstance(m, nn.BatchNorm2d) for m in agent.actor.modules())
+    assert not any(isinstance(m, nn.BatchNorm2d | nn.BatchNorm1d) for m in agent.critic.modules())
+    all_cfg = pixel_cfg("network.bn_scope=all")
+    both = DDPG(all_cfg.agent, all_cfg.network, (9, 64, 64), 1, torch.device("cpu"))
+    assert any(isinstance(m, nn.BatchNorm2d) for m in both.critic.modules())
+    with pytest.raises(UserError, match="bn_scope=input is for network=mlp"):
+        DDPG(cfg.agent, pixel_cfg("network.bn_scope=input").network, (9, 64, 64), 1, torch.device("cpu"))
     assert hasattr(agent, "critic_target")
     buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3)
     assert isinstance(buf, FrameReplayBuffer) and buf.frames.dtype == np.uint8

@@ -14,6 +14,7 @@ import torch
 from torch import nn
 
 from ddpg_cli.config import DecayScope, NetworkConfig
+from ddpg_cli.errors import UserError
 
 
 def fan_in_init_(layer: nn.Linear | nn.Conv2d) -> None:
@@ -167,9 +168,9 @@ class ConvEncoder(nn.Module):
 class ConvActor(nn.Module):
     """Pixels -> conv encoder -> fully connected layers -> tanh."""
 
-    def __init__(self, obs_shape, act_dim: int, net_cfg) -> None:
+    def __init__(self, obs_shape, act_dim: int, net_cfg, batch_norm: bool | None = None) -> None:
         super().__init__()
-        bn = bool(net_cfg.batch_norm)
+        bn = bool(net_cfg.batch_norm) if batch_norm is None else batch_norm
         self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
         layers: list[nn.Module] = []
         n_in = self.encoder.out_dim
@@ -187,9 +188,10 @@ class ConvActor(nn.Module):
 class ConvCritic(nn.Module):
     """Pixels -> conv encoder; the action joins at the first fully connected layer."""
 
-    def __init__(self, obs_shape, act_dim: int, net_cfg) -> None:
+    def __init__(self, obs_shape, act_dim: int, net_cfg, batch_norm: bool | None = None) -> None:
         super().__init__()
-        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bool(net_cfg.batch_norm))
+        bn = bool(net_cfg.batch_norm) if batch_norm is None else batch_norm
+        self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
         layers: list[nn.Module] = []
         n_in = self.encoder.out_dim + act_dim
         for n_out in net_cfg.hidden_sizes:
@@ -254,12 +256,20 @@ def build_networks(
     if net_cfg.kind == "conv":
         if len(obs_shape) != 3:
             raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
+        scope = str(net_cfg.bn_scope)
+        if net_cfg.batch_norm and scope == "input":
+            raise UserError(
+                "network.bn_scope=input is for network=mlp: conv networks have no state-input layer"
+            )
+        bn_critic = bool(net_cfg.batch_norm) and scope in ("all", "critic")
         conv_critic = (
-            ConvCritic(obs_shape, act_dim, net_cfg)
+            ConvCritic(obs_shape, act_dim, net_cfg, bn_critic)
             if critics == 1
-            else Critics([ConvCritic(obs_shape, act_dim, net_cfg) for _ in range(critics)])
+            else Critics([ConvCritic(obs_shape, act_dim, net_cfg, bn_critic) for _ in range(critics)])
         )
-        conv_actor = ConvActor(obs_shape, act_dim, net_cfg)
+        conv_actor = ConvActor(
+            obs_shape, act_dim, net_cfg, bool(net_cfg.batch_norm) and scope in ("all", "actor")
+        )
         for net in (conv_actor, conv_critic):
             configure_batch_norm_(net, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
         return conv_actor, conv_critic
