@@ -1,0 +1,5 @@
+- +figure_task=pendulum
+- variant=target_bn
+- seed=1
+- +experiment=paper_variants_small
+- agent.precision=bf16
