@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- +td3_step=smoothing
+- seed=1
+- +experiment=td3_ablation

@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- +td3_step=twin
+- seed=1
+- +experiment=td3_ablation
