@@ -1,0 +1,9 @@
+- env=cartpole_swingup
+- network.bn_scope=actor
+- seed=0
+- train.frames=1000000
+- eval.every=50000
+- eval.episodes=10
+- checkpoint.every=250000
+- logger.progress=false
+- logger.tensorboard=false
