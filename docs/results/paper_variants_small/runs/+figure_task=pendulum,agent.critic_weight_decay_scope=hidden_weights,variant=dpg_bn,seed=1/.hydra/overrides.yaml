@@ -1,5 +1,0 @@
-- +figure_task=pendulum
-- variant=dpg_bn
-- seed=1
-- +experiment=paper_variants_small
-- agent.critic_weight_decay_scope=hidden_weights

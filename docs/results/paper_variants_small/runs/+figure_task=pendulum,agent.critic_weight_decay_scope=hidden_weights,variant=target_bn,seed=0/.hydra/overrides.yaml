@@ -1,5 +1,0 @@
-- +figure_task=pendulum
-- variant=target_bn
-- seed=0
-- +experiment=paper_variants_small
-- agent.critic_weight_decay_scope=hidden_weights
