@@ -172,7 +172,12 @@ def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in
 
     old = to_dict(compose(["env=pendulum", "agent.tau=0.01"]))
     # keys this version added since: gone from the stored config, as in an old checkpoint
-    keys = (("agent", "critic_weight_decay_scope"), ("agent", "update"), ("eval", "video"), ("network", "bn_scope"))
+    keys = (
+        ("agent", "critic_weight_decay_scope"),
+        ("agent", "update"),
+        ("eval", "video"),
+        ("network", "bn_scope"),
+    )
     for group, key in keys:
         del old[group][key]
     old["logger"] = {"tensorboard": False, "progress": True}
