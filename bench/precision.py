@@ -14,12 +14,11 @@ bench/results/precision.json, naming the CPU and its bf16 units.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
 
-from throughput import alternate, machine, run_ours, run_sb3, window
+from throughput import alternate, machine, run_ours, run_sb3, window, write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results" / "precision.json"
@@ -105,9 +104,7 @@ def main() -> None:
         "wall_time_s": time.perf_counter() - t0,
         "rows": results,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {args.out}")
+    write_result(args.out, out)
 
 
 if __name__ == "__main__":
