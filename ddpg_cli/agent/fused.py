@@ -132,11 +132,12 @@ def low_precision_(plans: list[list[Layer]], flat: torch.Tensor) -> torch.Tensor
         return None
     flat16 = flat.to(BF16)
     base = flat.storage_offset()
+
+    def view(t: torch.Tensor) -> torch.Tensor:  # t's place in flat, in flat16
+        return flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
+
     for layer in wide:
-        for name in ("weight", "bias"):
-            t = getattr(layer, name)
-            view = flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
-            setattr(layer, "w16" if name == "weight" else "b16", view)
+        layer.w16, layer.b16 = view(layer.weight), view(layer.bias)
     return flat16
 
 
@@ -146,12 +147,11 @@ def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> tor
     for layer in plan:
         kind = layer.kind
         if kind == "linear":
-            if layer.w16 is not None:  # the product in bf16, what follows it in fp32
+            if layer.w16 is None:
+                y = torch.addmm(layer.bias, x, layer.weight.t())
+            else:  # the product in bf16, everything outside the layer in fp32
                 x = x.to(BF16)
                 y = torch.addmm(layer.b16, x, layer.w16.t()).float()
-            else:
-                x = x.to(layer.weight.dtype)
-                y = torch.addmm(layer.bias, x, layer.weight.t())
         elif kind == "bn":
             y, mean, invstd = aten.native_batch_norm(
                 x,
@@ -176,16 +176,13 @@ def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> tor
     return x
 
 
-def forward_eval(plan: list[Layer], x: torch.Tensor, low: bool = True) -> torch.Tensor:
-    """Run `plan` in eval mode (batch norm from running statistics), as module.eval() would;
-    with `low`, the layers that have bf16 weights multiply in bf16 (else all in fp32)."""
+def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
+    """Run `plan` in eval mode (batch norm from running statistics), as module.eval() would.
+    Always fp32: it serves acting and the Bellman target's networks, none of them bf16."""
     for layer in plan:
         kind = layer.kind
         if kind == "linear":
-            if low and layer.w16 is not None:
-                x = torch.addmm(layer.b16, x.to(BF16), layer.w16.t()).float()
-            else:
-                x = torch.addmm(layer.bias, x.to(layer.weight.dtype), layer.weight.t())
+            x = torch.addmm(layer.bias, x, layer.weight.t())
         elif kind == "bn":
             x = aten.native_batch_norm(
                 x, layer.weight, layer.bias, layer.running_mean, layer.running_var, False, 0.0, layer.eps
@@ -209,18 +206,12 @@ def backward(
         kind = layer.kind
         x, y = tape.pop()
         if kind == "linear":
-            # x is the input as the forward pass multiplied it (bf16 where w16 is set)
-            weight = layer.weight if layer.w16 is None else layer.w16
-            grad = grad.to(x.dtype)
-            if param_grads:
-                if layer.w16 is None:
-                    torch.mm(grad.t(), x, out=layer.weight_grad)
-                else:  # the product in bf16, the gradient kept in fp32
-                    layer.weight_grad.copy_(torch.mm(grad.t(), x))
-                torch.sum(grad, 0, dtype=layer.bias_grad.dtype, out=layer.bias_grad)
+            if i == 0 and input_cols is None:
+                _linear_param_grads(layer, x, grad, param_grads)
+                return None
+            grad = _linear_backward(layer, x, grad, param_grads, input_cols if i == 0 else None)
             if i == 0:
-                return None if input_cols is None else grad.mm(weight[:, input_cols])
-            grad = grad.mm(weight)
+                return grad
         elif kind == "bn":
             mean, invstd = tape.pop()
             need_input = not (i == 0 and input_cols is None)
@@ -243,10 +234,37 @@ def backward(
                 return gx
             grad = gx
         elif kind == "relu":
-            grad = aten.threshold_backward(grad.to(y.dtype), y, 0)
+            grad = aten.threshold_backward(grad, y, 0)
         else:
-            grad = aten.tanh_backward(grad.to(y.dtype), y)
+            grad = aten.tanh_backward(grad, y)
     return grad
+
+
+def _linear_param_grads(layer: Layer, x: torch.Tensor, grad: torch.Tensor, param_grads: bool) -> torch.Tensor:
+    """Write a linear layer's parameter gradients (with `param_grads`); returns `grad` as
+    the layer multiplies it: bf16 for a bf16 layer, whose x is the bf16 input it multiplied
+    (the products in bf16, the parameter gradients kept in fp32)."""
+    low = layer.w16 is not None
+    if low:
+        grad = grad.to(BF16)
+    if param_grads:
+        if low:
+            layer.weight_grad.copy_(torch.mm(grad.t(), x))
+        else:
+            torch.mm(grad.t(), x, out=layer.weight_grad)
+        torch.sum(grad, 0, dtype=layer.bias_grad.dtype, out=layer.bias_grad)
+    return grad
+
+
+def _linear_backward(
+    layer: Layer, x, grad: torch.Tensor, param_grads: bool, cols: slice | None
+) -> torch.Tensor:
+    """A linear layer's backward pass: its parameter gradients, and the gradient of its
+    input (only the columns `cols` when given), in fp32."""
+    grad = _linear_param_grads(layer, x, grad, param_grads)
+    weight = layer.weight if layer.w16 is None else layer.w16
+    out = grad.mm(weight if cols is None else weight[:, cols])
+    return out if layer.w16 is None else out.float()
 
 
 def critic_decay(critic: nn.Module, weight_decay: float, scope: str):
@@ -406,7 +424,7 @@ class FusedUpdate:
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         """mu(s) as the actor in eval mode computes it, without autograd or module calls."""
         with torch.no_grad():
-            return forward_eval(self.actor_plan, obs, low=False)
+            return forward_eval(self.actor_plan, obs)
 
     def _q(self, state_plan, joint_plan, obs, action, tape_state=None, tape_joint=None):
         h = forward(state_plan, obs, tape_state)
