@@ -18,7 +18,7 @@ import statistics
 import time
 from pathlib import Path
 
-from throughput import alternate, machine, run_ours, run_sb3, window, write_result
+from throughput import alternate, machine, print_rows, run_ours, run_sb3, window, write_result
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results" / "precision.json"
@@ -69,13 +69,7 @@ def main() -> None:
                 "fp32_over_sb3": med["fp32"] / med["sb3"],
             }
         )
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(
-        title=f"agent.precision, Pendulum-v1, 1 thread, medians of {args.pairs} ({units or 'no bf16 units'})"
-    )
-    for col in (
+    columns = (
         "settings",
         "batch norm",
         "fp32 SPS",
@@ -84,10 +78,9 @@ def main() -> None:
         "bf16/fp32",
         "bf16/SB3",
         "fp32/SB3",
-    ):
-        table.add_column(col, justify="left" if col == "settings" else "right")
-    for r in results:
-        table.add_row(
+    )
+    rows = [
+        [
             f"{r['settings']} ({r['hidden']}, batch {r['batch']})",
             "on" if r["bn"] else "off",
             f"{r['fp32_median']:.0f}",
@@ -96,8 +89,14 @@ def main() -> None:
             f"{r['bf16_over_fp32']:.2f}x",
             f"{r['bf16_over_sb3']:.2f}x",
             f"{r['fp32_over_sb3']:.2f}x",
-        )
-    Console(width=140).print(table)
+        ]
+        for r in results
+    ]
+    print_rows(
+        f"agent.precision, Pendulum-v1, 1 thread, medians of {args.pairs} ({units or 'no bf16 units'})",
+        columns,
+        rows,
+    )
     out = {
         "machine": {**machine(), "bf16_units": units},
         "pairs": args.pairs,

@@ -396,12 +396,21 @@ def measure_buffers(rows: list[dict], pairs: int, steps: int, threads: int) -> l
     return out
 
 
-def print_table(title: str, results: list[dict]) -> None:
+def print_rows(title: str, columns: tuple[str, ...], rows: list[list[str]]) -> None:
+    """A rich table: the first column left-aligned (names), the others right (numbers)."""
     from rich.console import Console
     from rich.table import Table
 
     table = Table(title=title)
-    for col in (
+    for i, col in enumerate(columns):
+        table.add_column(col, justify="right" if i else "left")
+    for row in rows:
+        table.add_row(*row)
+    Console(width=140).print(table)
+
+
+def print_table(title: str, results: list[dict]) -> None:
+    columns = (
         "env",
         "batch norm",
         "ours SPS",
@@ -413,10 +422,9 @@ def print_table(title: str, results: list[dict]) -> None:
         "of it matmul us",
         "limit SPS",
         "of limit",
-    ):
-        table.add_column(col, justify="left" if col == "env" else "right")
-    for r in results:
-        table.add_row(
+    )
+    rows = [
+        [
             r["env"],
             "on" if r["bn"] else "off",
             f"{r['ours_median']:.0f}",
@@ -428,26 +436,25 @@ def print_table(title: str, results: list[dict]) -> None:
             f"{r['matmul_us']:.0f} ({r['matmuls']})",
             f"{r['limit_sps']:.0f}",
             f"{r['fraction_of_limit']:.2f}",
-        )
-    Console(width=140).print(table)
+        ]
+        for r in results
+    ]
+    print_rows(title, columns, rows)
 
 
 def print_buffer_table(title: str, results: list[dict]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=title)
-    for col in ("env", "batch norm", "uniform SPS", "prioritized SPS", "slower by"):
-        table.add_column(col, justify="left" if col == "env" else "right")
-    for r in results:
-        table.add_row(
+    columns = ("env", "batch norm", "uniform SPS", "prioritized SPS", "slower by")
+    rows = [
+        [
             r["env"],
             "on" if r["bn"] else "off",
             f"{r['uniform_median']:.0f}",
             f"{r['prioritized_median']:.0f}",
             f"{100 * r['slowdown']:.1f}%",
-        )
-    Console(width=140).print(table)
+        ]
+        for r in results
+    ]
+    print_rows(title, columns, rows)
 
 
 def machine() -> dict:
