@@ -168,9 +168,9 @@ class ConvEncoder(nn.Module):
 class ConvActor(nn.Module):
     """Pixels -> conv encoder -> fully connected layers -> tanh."""
 
-    def __init__(self, obs_shape, act_dim: int, net_cfg, batch_norm: bool | None = None) -> None:
+    def __init__(self, obs_shape, act_dim: int, net_cfg, bn: bool) -> None:
+        """`bn`: batch norm in this network (build_networks reads network.bn_scope)."""
         super().__init__()
-        bn = bool(net_cfg.batch_norm) if batch_norm is None else batch_norm
         self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
         layers: list[nn.Module] = []
         n_in = self.encoder.out_dim
@@ -188,9 +188,9 @@ class ConvActor(nn.Module):
 class ConvCritic(nn.Module):
     """Pixels -> conv encoder; the action joins at the first fully connected layer."""
 
-    def __init__(self, obs_shape, act_dim: int, net_cfg, batch_norm: bool | None = None) -> None:
+    def __init__(self, obs_shape, act_dim: int, net_cfg, bn: bool) -> None:
+        """`bn`: batch norm in this network (build_networks reads network.bn_scope)."""
         super().__init__()
-        bn = bool(net_cfg.batch_norm) if batch_norm is None else batch_norm
         self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
         layers: list[nn.Module] = []
         n_in = self.encoder.out_dim + act_dim
@@ -253,23 +253,24 @@ def build_networks(
     net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int, critics: int = 1
 ) -> tuple[nn.Module, nn.Module]:
     """Actor and critic (`critics` > 1: a `Critics` of that many) for these shapes."""
+    # network.bn_scope: (batch norm in the layers, on the state input), per network
+    bn = bool(net_cfg.batch_norm)
+    scope = str(net_cfg.bn_scope)
+    actor_bn = (bn and scope in ("all", "actor"), bn and scope in ("all", "actor", "input"))
+    critic_bn = (bn and scope in ("all", "critic"), bn and scope in ("all", "critic", "input"))
     if net_cfg.kind == "conv":
         if len(obs_shape) != 3:
             raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
-        scope = str(net_cfg.bn_scope)
-        if net_cfg.batch_norm and scope == "input":
+        if bn and scope == "input":
             raise UserError(
                 "network.bn_scope=input is for network=mlp: conv networks have no state-input layer"
             )
-        bn_critic = bool(net_cfg.batch_norm) and scope in ("all", "critic")
         conv_critic = (
-            ConvCritic(obs_shape, act_dim, net_cfg, bn_critic)
+            ConvCritic(obs_shape, act_dim, net_cfg, critic_bn[0])
             if critics == 1
-            else Critics([ConvCritic(obs_shape, act_dim, net_cfg, bn_critic) for _ in range(critics)])
+            else Critics([ConvCritic(obs_shape, act_dim, net_cfg, critic_bn[0]) for _ in range(critics)])
         )
-        conv_actor = ConvActor(
-            obs_shape, act_dim, net_cfg, bool(net_cfg.batch_norm) and scope in ("all", "actor")
-        )
+        conv_actor = ConvActor(obs_shape, act_dim, net_cfg, actor_bn[0])
         for net in (conv_actor, conv_critic):
             configure_batch_norm_(net, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
         return conv_actor, conv_critic
@@ -282,10 +283,6 @@ def build_networks(
         )
     obs_dim = int(obs_shape[0])
     sizes = list(net_cfg.hidden_sizes)
-    bn = bool(net_cfg.batch_norm)
-    scope = str(net_cfg.bn_scope)
-    actor_bn = (bn and scope in ("all", "actor"), bn and scope in ("all", "actor", "input"))
-    critic_bn = (bn and scope in ("all", "critic"), bn and scope in ("all", "critic", "input"))
     common = (obs_dim, act_dim, sizes)
     tail = (float(net_cfg.final_init), net_cfg.trunk_dim)
     actor: nn.Module = Actor(*common, actor_bn[0], *tail, input_bn=actor_bn[1])
