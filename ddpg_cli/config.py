@@ -255,6 +255,10 @@ class NetworkConfig:
     input of both, nothing else). Conv networks (pixels) follow `actor`, `all` and
     `critic` in their conv and fully connected layers. A config stored before this key
     existed had `all`, and loads so."""
+    bn_output: bool = False
+    """mlp only, with batch norm in the actor (`bn_scope` `actor` or `all`): batch norm on
+    the actor's output layer too, before its tanh (another reading of the text's "all
+    layers of the mu network"; README "Readings")."""
     bn_momentum: float = 0.1
     """Batch norm's running-statistics rate: running <- (1 - m) running + m batch (torch's
     default 0.1; TensorFlow's batch_norm decay 0.999 is m = 0.001)."""

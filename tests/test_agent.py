@@ -113,6 +113,19 @@ def test_bn_scope_places_batch_norm(scope, actor_bn, critic_bn):
     assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.joint_net)
 
 
+def test_bn_output_puts_batch_norm_before_the_actors_tanh_only_where_the_actor_has_it():
+    """network.bn_output: one more batch norm, between the actor's output layer and tanh."""
+    actor, critic = build_networks(compose(["network.bn_output=true"]).network, (OBS,), ACT)
+    assert [type(m).__name__ for m in actor.net][-3:] == ["Linear", "BatchNorm1d", "Tanh"]
+    assert actor.net[-2].num_features == ACT
+    assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.modules())
+    for scope in ("critic", "input"):
+        actor, _ = build_networks(
+            compose(["network.bn_output=true", f"network.bn_scope={scope}"]).network, (OBS,), ACT
+        )
+        assert [type(m).__name__ for m in actor.net][-2:] == ["Linear", "Tanh"], scope
+
+
 def test_no_batch_norm_modules_without_batch_norm():
     cfg = compose(["network.batch_norm=false"])
     for net in build_networks(cfg.network, (OBS,), ACT):
@@ -222,6 +235,8 @@ def test_update_matches_plain_reference(update):
                 ["network.bn_momentum=0.001", "network.bn_eps=0.001"],
                 ["network.bn_scope=input"],
                 ["network.bn_scope=critic"],
+                ["network.bn_output=true"],
+                ["network.bn_output=true", "variant=dpg_bn"],
             )
         ),
     ],

@@ -103,6 +103,8 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     assert any(isinstance(m, nn.BatchNorm2d) for m in both.critic.modules())
     with pytest.raises(UserError, match="bn_scope=input is for network=mlp"):
         DDPG(cfg.agent, pixel_cfg("network.bn_scope=input").network, (9, 64, 64), 1, torch.device("cpu"))
+    with pytest.raises(UserError, match="network.bn_output is for network=mlp"):
+        DDPG(cfg.agent, pixel_cfg("network.bn_output=true").network, (9, 64, 64), 1, torch.device("cpu"))
     assert hasattr(agent, "critic_target")
     buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3)
     assert isinstance(buf, FrameReplayBuffer) and buf.frames.dtype == np.uint8

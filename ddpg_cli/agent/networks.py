@@ -69,9 +69,10 @@ class Actor(nn.Module):
         final_init: float,
         trunk_dim: int = 0,
         input_bn: bool | None = None,
+        output_bn: bool = False,
     ) -> None:
         """`batch_norm`: before every hidden non-linearity; `input_bn` (default: the same):
-        on the state input."""
+        on the state input; `output_bn`: before the output tanh too."""
         super().__init__()
         input_bn = batch_norm if input_bn is None else input_bn
         layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if input_bn else []
@@ -82,7 +83,7 @@ class Actor(nn.Module):
             n_in = n_out
         out = nn.Linear(n_in, act_dim)
         final_init_(out, final_init)
-        layers += [out, nn.Tanh()]
+        layers += [out, *([nn.BatchNorm1d(act_dim)] if output_bn else []), nn.Tanh()]
         self.net = nn.Sequential(*layers)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -265,6 +266,8 @@ def build_networks(
             raise UserError(
                 "network.bn_scope=input is for network=mlp: conv networks have no state-input layer"
             )
+        if net_cfg.bn_output:
+            raise UserError("network.bn_output is for network=mlp; set network.bn_output=false")
         conv_critic = (
             ConvCritic(obs_shape, act_dim, net_cfg, critic_bn[0])
             if critics == 1
@@ -285,7 +288,8 @@ def build_networks(
     sizes = list(net_cfg.hidden_sizes)
     common = (obs_dim, act_dim, sizes)
     tail = (float(net_cfg.final_init), net_cfg.trunk_dim)
-    actor: nn.Module = Actor(*common, actor_bn[0], *tail, input_bn=actor_bn[1])
+    output_bn = bool(net_cfg.bn_output) and actor_bn[0]
+    actor: nn.Module = Actor(*common, actor_bn[0], *tail, input_bn=actor_bn[1], output_bn=output_bn)
 
     def one_critic() -> Critic:
         layer = int(net_cfg.critic_action_layer)
