@@ -1,6 +1,6 @@
 """Total frames/s of `population.size=K` against K=1 (a plain run), on one core.
 
-    .venv/bin/python bench/population.py [--pairs 3] [--k 5] [--tasks pendulum cartpole_balance]
+    .venv/bin/python bench/population.py [--pairs 3] [--k 5] [--tasks pendulum cartpole_balance] [--no-bf16]
 
 The paper's settings (preset=paper, variant=target_bn: batch norm, target networks, 400-300
 networks, batch 64, one update per agent step), one torch thread, `taskset` to one core when
@@ -8,8 +8,10 @@ available. Each pair runs a plain `ddpg train` and then a population of K in fre
 processes, alternating, so both see the same machine. Frames/s is measured from metrics.csv
 over the same window of frames in both (from the end of the first episode after warm-up to
 the end of the run: start-up, warm-up and the final evaluation are outside it), and a
-population's is K times its members' (they step in lockstep). Writes
-bench/results/population.json and prints the table with the ratio (population / plain).
+population's is K times its members' (they step in lockstep). Where the CPU has bf16
+matrix units, each pair also runs the population at agent.precision=bf16 (not the paper's
+setting; its ratio is against the same fp32 plain run). Writes
+bench/results/population.json and prints the table with the ratios (population / plain).
 """
 
 from __future__ import annotations
@@ -77,7 +79,11 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--k", type=int, default=5)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 population")
     args = parser.parse_args()
+    from ddpg_cli.agent.update import bf16_units
+
+    bf16 = not args.no_bf16 and bf16_units() is not None
     out: dict = {
         "machine": {"cpu": cpu_model(), "python": platform.python_version()},
         "k": args.k,
@@ -88,27 +94,34 @@ def main() -> None:
 
     out["machine"]["torch"] = torch.__version__
     print(f"CPU: {out['machine']['cpu']}; torch {torch.__version__}; one thread; K={args.k}")
-    print(f"| task | plain frames/s | population of {args.k}, total frames/s | ratio |")
-    print("|---|---|---|---|")
+    out["bf16_units"] = bf16_units()
+    head = f"| task | plain frames/s | population of {args.k}, total frames/s | ratio |"
+    print(head + (" bf16 population, total frames/s | ratio |" if bf16 else ""))
+    print("|---|---|---|---|" + ("---|---|" if bf16 else ""))
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         for task in args.tasks:
-            plain, pop = [], []
+            plain, pop, pop16 = [], [], []
             for _ in range(args.pairs):
                 plain.append(run(task, 1, tmp))
                 pop.append(run(task, args.k, tmp))
-            ratios = [p / s for p, s in zip(pop, plain, strict=True)]
-            row = {
-                "plain_fps": plain,
-                "population_fps": pop,
-                "ratios": ratios,
-                "median_ratio": statistics.median(ratios),
-            }
+                if bf16:
+                    pop16.append(run(task, args.k, tmp, ("agent.precision=bf16",)))
+            row: dict = {"plain_fps": plain}
+            line = f"| {task} | {statistics.median(plain):.0f} |"
+            for name, fps in (("", pop), ("bf16_", pop16)):
+                if not fps:
+                    continue
+                ratios = [p / s for p, s in zip(fps, plain, strict=True)]
+                row |= {
+                    f"population_{name}fps": fps,
+                    f"{name}ratios": ratios,
+                    f"{name}median_ratio": statistics.median(ratios),
+                }
+                pairs = ", ".join(f"{r:.2f}" for r in ratios)
+                line += f" {statistics.median(fps):.0f} | {statistics.median(ratios):.2f}x (pairs: {pairs}) |"
             out["rows"][task] = row
-            print(
-                f"| {task} | {statistics.median(plain):.0f} | {statistics.median(pop):.0f} | "
-                f"{row['median_ratio']:.2f}x (pairs: {', '.join(f'{r:.2f}' for r in ratios)}) |"
-            )
+            print(line)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {RESULTS}")

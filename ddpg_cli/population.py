@@ -110,11 +110,6 @@ def check_population(cfg: TrainConfig) -> None:
     beyond = fused_unsupported(cfg.agent, cfg.network)
     if beyond:
         raise UserError(f"population.size>1 runs DDPG's fused update, not {', '.join(beyond)}")
-    if str(cfg.agent.precision) != "fp32":
-        raise UserError(
-            "population.size>1 multiplies in fp32 (agent.precision=bf16 is a single run's fused "
-            "update): set agent.precision=fp32"
-        )
 
 
 class Population:
@@ -141,7 +136,9 @@ class Population:
             )
             for t in self.members
         ]
-        self.update = StackedUpdate(nets, [Settings.of(t.cfg.agent) for t in self.members], self.device)
+        # each member's precision as its agent resolved it (fp32 where bf16 cannot apply)
+        settings = [replace(Settings.of(t.cfg.agent), precision=t.agent.precision) for t in self.members]
+        self.update = StackedUpdate(nets, settings, self.device)
         for k, t in enumerate(self.members):
             t.agent.updater = cast(Any, self.update.member(k))  # its optimisers' state; the update is ours
 

@@ -200,7 +200,6 @@ def test_stopping_and_resuming_a_population_restores_every_member(ddpg_here, tmp
         (["agent.critics=2", "agent.update=autograd"], "not agent.critics>1"),
         (["population.seeds=[0,0]", "population.size=2"], "repeats a seed"),
         (["population.tau=[0.1]"], "one per member"),
-        (["agent.precision=bf16"], "set agent.precision=fp32"),
     ],
 )
 def test_population_refuses_what_it_cannot_run_in_one_line(ddpg_here, tmp_path, args, message):

@@ -80,6 +80,50 @@ def test_bf16_acts_in_fp32():
     np.testing.assert_allclose(agent.act(obs), expect, atol=1e-6)
 
 
+def test_a_bf16_population_updates_as_separate_bf16_runs():
+    """Three members of a population at agent.precision=bf16, against three separate bf16
+    fused agents on the same batches: the first update's gradients agree to 1e-5 (the bf16
+    bmm computes each member's products as the single run's mm does), and over 12 updates
+    stats, TD errors and parameters stay within what bf16 rounding flips grow to (measured
+    6e-5 in parameters); the wide layers are bf16 and the copy follows the masters."""
+    from dataclasses import replace
+
+    from ddpg_cli.agent.ddpg import DDPG
+    from ddpg_cli.agent.stacked import StackedUpdate
+    from ddpg_cli.agent.update import Settings
+    from ddpg_cli.config import typed
+    from tests.conftest import ACT, compose
+    from tests.test_population import _nets
+
+    separate, members, settings = [], [], []
+    for seed in (0, 1, 2):
+        cfg = typed(compose(["agent.precision=bf16"]))
+        for out in (separate, members):
+            torch.manual_seed(seed)
+            out.append(DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu")))
+        settings.append(replace(Settings.of(cfg.agent), precision=members[-1].precision))
+    stacked = StackedUpdate([_nets(a) for a in members], settings, torch.device("cpu"))
+    assert stacked.flat16 is not None
+    assert [layer.w16 is not None for layer in stacked.actor_plan if layer.kind == "linear"] == [
+        False,
+        True,
+        False,
+    ]
+    for i in range(12):
+        batches = [random_batch(seed=10 * i + k) for k in range(3)]
+        stats, td = stacked({key: torch.stack([b[key] for b in batches]) for key in batches[0]})
+        for k, (agent, b) in enumerate(zip(separate, batches, strict=True)):
+            s, t = agent.update(b)
+            if i == 0:
+                g = agent.updater.grad
+                assert float((stacked.grad[k] - g).norm() / g.norm()) < 1e-5
+            torch.testing.assert_close(stats[k], s, atol=1e-4, rtol=1e-4)
+            torch.testing.assert_close(td[k], t, atol=1e-4, rtol=1e-4)
+    for k, agent in enumerate(separate):
+        torch.testing.assert_close(stacked.flat[k], agent.updater.flat, atol=5e-4, rtol=0)
+    torch.testing.assert_close(stacked.flat16, stacked.flat.to(torch.bfloat16), atol=0, rtol=0)
+
+
 @pytest.mark.parametrize("case", ["autograd", "no_units"])
 def test_bf16_where_it_cannot_apply_says_so_and_runs_fp32(case, capsys, monkeypatch):
     if case == "autograd":

@@ -12,7 +12,10 @@ One update is FusedUpdate's arithmetic on a leading member dimension:
 - batch norm runs the K members' features side by side as K*F channels of one
   `native_batch_norm`: the statistics are each member's own, over its own batch;
 - each network's Adam step is one fused kernel over all members' rows (one per distinct
-  learning rate), the soft update one `lerp_` (tau per member where they differ).
+  learning rate), the soft update one `lerp_` (tau per member where they differ);
+- with agent.precision=bf16 the wide layers multiply in bf16 from a (K, n) bf16 copy of the
+  online parameters, as FusedUpdate does for one member (fp32 masters, Adam, batch norm,
+  targets and acting).
 
 On a CPU the kernels compute each member as a separate run's kernels do (tested equal), so a
 population of 1 is a plain run, bit for bit. What the population saves is the per-operation
@@ -26,7 +29,7 @@ from typing import Any, cast
 import torch
 from torch import nn
 
-from ddpg_cli.agent.fused import bellman_target, critic_decay, load_moments
+from ddpg_cli.agent.fused import BF16, BF16_MIN_WIDTH, bellman_target, critic_decay, load_moments
 from ddpg_cli.agent.update import Nets, Settings, adam_state, split_like
 from ddpg_cli.errors import UserError
 
@@ -71,7 +74,20 @@ def stack_buffers_(members: list[list[nn.Module]]) -> list[torch.Tensor]:
 class SLayer:
     """One layer of a stacked plan: its (K, ...) views of the weights, gradients and buffers."""
 
-    __slots__ = ("kind", "weight", "bias", "weight_grad", "bias_grad", "rm", "rv", "nbt", "momentum", "eps")
+    __slots__ = (
+        "kind",
+        "weight",
+        "bias",
+        "weight_grad",
+        "bias_grad",
+        "rm",
+        "rv",
+        "nbt",
+        "momentum",
+        "eps",
+        "w16",
+        "b16",
+    )
     weight: torch.Tensor
     bias: torch.Tensor
     weight_grad: torch.Tensor
@@ -81,9 +97,12 @@ class SLayer:
     nbt: torch.Tensor
     momentum: float
     eps: float
+    w16: torch.Tensor | None
+    b16: torch.Tensor  # set with w16
 
     def __init__(self, kind: str) -> None:
         self.kind = kind
+        self.w16 = None  # (K, ...) bf16 views of weight and bias: see low_precision_stacked_
 
 
 class Layout:
@@ -127,6 +146,29 @@ def parse_stacked(
     return plan
 
 
+def low_precision_stacked_(plans: list[list[SLayer]], flat: torch.Tensor) -> torch.Tensor | None:
+    """fused.low_precision_ for stacked plans: the wide linear layers (both dims of a
+    member's weight >= BF16_MIN_WIDTH) get (K, ...) bf16 views into a bf16 copy of the
+    (K, n) `flat`, which is returned (None: no layer is wide enough)."""
+    wide = [
+        layer
+        for plan in plans
+        for layer in plan
+        if layer.kind == "linear" and min(layer.weight.shape[1:]) >= BF16_MIN_WIDTH
+    ]
+    if not wide:
+        return None
+    flat16 = flat.to(BF16)
+    base = flat.storage_offset()
+
+    def view(t: torch.Tensor) -> torch.Tensor:  # t's place in flat, in flat16
+        return flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
+
+    for layer in wide:
+        layer.w16, layer.b16 = view(layer.weight), view(layer.bias)
+    return flat16
+
+
 # A population of one runs the single-run kernels (mm, addmm): bmm's kernels for shapes with a
 # dimension of 1 (the critic's output layer) sum in another order, and K=1 is a plain run.
 def _bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -140,7 +182,9 @@ def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.
 
 
 def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
-    return torch.sum(grad[0], 0).unsqueeze(0) if grad.shape[0] == 1 else grad.sum(1)
+    """Summed in fp32 (a bf16 layer's grad too, as FusedUpdate sums it)."""
+    f32 = torch.float32
+    return torch.sum(grad[0], 0, dtype=f32).unsqueeze(0) if grad.shape[0] == 1 else grad.sum(1, dtype=f32)
 
 
 def _bn(layer: SLayer, x: torch.Tensor, training: bool):
@@ -166,7 +210,11 @@ def forward(plan: list[SLayer], x: torch.Tensor, tape: list | None = None, train
     for layer in plan:
         kind = layer.kind
         if kind == "linear":
-            y = _linear(x, layer.weight, layer.bias)
+            if layer.w16 is None:
+                y = _linear(x, layer.weight, layer.bias)
+            else:  # the product in bf16, everything outside the layer in fp32
+                x = x.to(BF16)
+                y = _linear(x, layer.w16, layer.b16).float()
             if tape is not None:
                 tape.append(x)
         elif kind == "bn":
@@ -195,12 +243,19 @@ def backward(plan: list[SLayer], tape: list, grad: torch.Tensor, input_cols: sli
         kind = layer.kind
         saved = tape.pop()
         if kind == "linear":
+            weight = layer.weight
+            if layer.w16 is not None:  # saved is the bf16 input it multiplied
+                grad, weight = grad.to(BF16), layer.w16
             if param_grads:
                 layer.weight_grad.copy_(_bmm(grad.transpose(1, 2), saved))
                 layer.bias_grad.copy_(_bias_grad(grad))
+            if i == 0 and input_cols is None:
+                return None
+            grad = _bmm(grad, weight if i > 0 else weight[:, :, input_cols])
+            if layer.w16 is not None:
+                grad = grad.float()
             if i == 0:
-                return None if input_cols is None else _bmm(grad, layer.weight[:, :, input_cols])
-            grad = _bmm(grad, layer.weight)
+                return grad
         elif kind == "bn":
             xc, mean, invstd = saved
             k, b, f = grad.shape
@@ -297,14 +352,28 @@ class MemberUpdater:
     and the batched act; the update itself is the population's."""
 
     def __init__(self, stacked: StackedUpdate, k: int) -> None:
+        self.stacked = stacked
         self.actor_opt = stacked.actor_opt.member(k)
         self.critic_opt = stacked.critic_opt.member(k)
 
     def __call__(self, batch):
         raise RuntimeError("a population member is updated by its population (StackedUpdate)")
 
+    def parameters_written(self) -> None:
+        """After a member's checkpoint is loaded: the bf16 copy follows the masters."""
+        self.stacked.parameters_written()
 
-SAME = ("gamma", "weight_decay", "decay_scope", "reward_scale", "target_noise", "actor_delay", "bootstrap_bn")
+
+SAME = (
+    "gamma",
+    "weight_decay",
+    "decay_scope",
+    "reward_scale",
+    "target_noise",
+    "actor_delay",
+    "bootstrap_bn",
+    "precision",
+)
 """Settings every member must share: the population's update has one of each."""
 
 
@@ -383,6 +452,17 @@ class StackedUpdate:
             else []
         )
         self.stats = torch.zeros(self.K, 3, device=device)
+        self.n_actor = n_actor
+        self.flat16 = None
+        if s0.precision == "bf16":
+            self.flat16 = low_precision_stacked_(
+                [self.actor_plan, self.critic_state_plan, self.critic_joint_plan], self.flat
+            )
+
+    def parameters_written(self) -> None:
+        """Call after writing the online parameters from outside (a checkpoint load)."""
+        if self.flat16 is not None:
+            self.flat16.copy_(self.flat)
 
     @staticmethod
     def _buffers(members: list[list[nn.Module]]) -> dict[int, tuple[torch.Tensor, ...]]:
@@ -430,6 +510,8 @@ class StackedUpdate:
             assert g_h is not None
             backward(self.critic_state_plan, tape_s, g_h, None)
             self.critic_opt.step()
+            if self.flat16 is not None:
+                self.flat16[:, self.n_actor :].copy_(self.flat[:, self.n_actor :])
 
             tape_a: list = []
             tape_j = []
@@ -441,6 +523,8 @@ class StackedUpdate:
             assert g_a is not None
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()
+            if self.flat16 is not None:
+                self.flat16[:, : self.n_actor].copy_(self.flat[:, : self.n_actor])
 
             if self.targets:
                 self.target_flat.lerp_(self.flat, self.tau)
