@@ -85,7 +85,7 @@ def test_a_bf16_population_updates_as_separate_bf16_runs():
     fused agents on the same batches: the first update's gradients agree to 1e-5 (the bf16
     bmm computes each member's products as the single run's mm does), and over 12 updates
     stats, TD errors and parameters stay within what bf16 rounding flips grow to (measured
-    6e-5 in parameters); the wide layers are bf16 and the copy follows the masters."""
+    6e-5 in parameters); the wide layers are bf16 and their copies follow the masters."""
     from dataclasses import replace
 
     from ddpg_cli.agent.ddpg import DDPG
@@ -103,11 +103,14 @@ def test_a_bf16_population_updates_as_separate_bf16_runs():
             out.append(DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu")))
         settings.append(replace(Settings.of(cfg.agent), precision=members[-1].precision))
     stacked = StackedUpdate([_nets(a) for a in members], settings, torch.device("cpu"))
-    assert stacked.flat16 is not None
     assert [layer.w16 is not None for layer in stacked.actor_plan if layer.kind == "linear"] == [
         False,
         True,
         False,
+    ]
+    assert [tuple(layer.weight.shape) for layer in stacked.wide_actor + stacked.wide_critic] == [
+        (3, 300, 400),
+        (3, 300, 402),
     ]
     for i in range(12):
         batches = [random_batch(seed=10 * i + k) for k in range(3)]
@@ -121,7 +124,10 @@ def test_a_bf16_population_updates_as_separate_bf16_runs():
             torch.testing.assert_close(td[k], t, atol=1e-4, rtol=1e-4)
     for k, agent in enumerate(separate):
         torch.testing.assert_close(stacked.flat[k], agent.updater.flat, atol=5e-4, rtol=0)
-    torch.testing.assert_close(stacked.flat16, stacked.flat.to(torch.bfloat16), atol=0, rtol=0)
+    for layer in stacked.wide_actor + stacked.wide_critic:  # the copies follow the masters
+        torch.testing.assert_close(layer.w16, layer.weight.to(torch.bfloat16), atol=0, rtol=0)
+        torch.testing.assert_close(layer.w16t, layer.w16.transpose(1, 2), atol=0, rtol=0)
+        torch.testing.assert_close(layer.b16, layer.bias.to(torch.bfloat16), atol=0, rtol=0)
 
 
 @pytest.mark.parametrize("case", ["autograd", "no_units"])

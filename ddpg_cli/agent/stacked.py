@@ -13,9 +13,10 @@ One update is FusedUpdate's arithmetic on a leading member dimension:
   `native_batch_norm`: the statistics are each member's own, over its own batch;
 - each network's Adam step is one fused kernel over all members' rows (one per distinct
   learning rate), the soft update one `lerp_` (tau per member where they differ);
-- with agent.precision=bf16 the wide layers multiply in bf16 from a (K, n) bf16 copy of the
-  online parameters, as FusedUpdate does for one member (fp32 masters, Adam, batch norm,
-  targets and acting).
+- with agent.precision=bf16 the wide layers multiply in bf16, as FusedUpdate does for one
+  member (fp32 masters, Adam, batch norm, targets and acting), from contiguous bf16 copies
+  of their weights in both layouts, (K, out, in) and (K, in, out), refreshed after each Adam
+  step: a batched product of a transposed or row-strided bf16 operand copies it first.
 
 On a CPU the kernels compute each member as a separate run's kernels do (tested equal), so a
 population of 1 is a plain run, bit for bit. What the population saves is the per-operation
@@ -86,6 +87,7 @@ class SLayer:
         "momentum",
         "eps",
         "w16",
+        "w16t",
         "b16",
     )
     weight: torch.Tensor
@@ -98,11 +100,12 @@ class SLayer:
     momentum: float
     eps: float
     w16: torch.Tensor | None
+    w16t: torch.Tensor  # set with w16
     b16: torch.Tensor  # set with w16
 
     def __init__(self, kind: str) -> None:
         self.kind = kind
-        self.w16 = None  # (K, ...) bf16 views of weight and bias: see low_precision_stacked_
+        self.w16 = None  # (K, ...) bf16 copies of weight and bias: see low_precision_stacked_
 
 
 class Layout:
@@ -146,27 +149,26 @@ def parse_stacked(
     return plan
 
 
-def low_precision_stacked_(plans: list[list[SLayer]], flat: torch.Tensor) -> torch.Tensor | None:
-    """fused.low_precision_ for stacked plans: the wide linear layers (both dims of a
-    member's weight >= BF16_MIN_WIDTH) get (K, ...) bf16 views into a bf16 copy of the
-    (K, n) `flat`, which is returned (None: no layer is wide enough)."""
-    wide = [
-        layer
-        for plan in plans
-        for layer in plan
-        if layer.kind == "linear" and min(layer.weight.shape[1:]) >= BF16_MIN_WIDTH
-    ]
-    if not wide:
-        return None
-    flat16 = flat.to(BF16)
-    base = flat.storage_offset()
-
-    def view(t: torch.Tensor) -> torch.Tensor:  # t's place in flat, in flat16
-        return flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
-
+def low_precision_stacked_(plan: list[SLayer]) -> list[SLayer]:
+    """Give the wide linear layers of `plan` (both dims of a member's weight >=
+    BF16_MIN_WIDTH) contiguous bf16 copies of their weight in both layouts and of their
+    bias, and return those layers (refresh_ them whenever the masters change)."""
+    wide = [m for m in plan if m.kind == "linear" and min(m.weight.shape[1:]) >= BF16_MIN_WIDTH]
     for layer in wide:
-        layer.w16, layer.b16 = view(layer.weight), view(layer.bias)
-    return flat16
+        layer.w16 = torch.empty(layer.weight.shape, dtype=BF16, device=layer.weight.device)
+        layer.w16t = torch.empty_like(layer.w16.transpose(1, 2), memory_format=torch.contiguous_format)
+        layer.b16 = torch.empty(layer.bias.shape, dtype=BF16, device=layer.bias.device)
+    refresh_(wide)
+    return wide
+
+
+def refresh_(wide: list[SLayer]) -> None:
+    """The bf16 copies of `wide` layers follow their fp32 masters."""
+    for layer in wide:
+        assert layer.w16 is not None
+        layer.w16.copy_(layer.weight)
+        layer.w16t.copy_(layer.w16.transpose(1, 2))
+        layer.b16.copy_(layer.bias)
 
 
 # A population of one runs the single-run kernels (mm, addmm): bmm's kernels for shapes with a
@@ -179,6 +181,14 @@ def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor) -> torch.
     if x.shape[0] == 1:
         return torch.addmm(bias[0], x[0], weight[0].t()).unsqueeze(0)
     return torch.baddbmm(bias.unsqueeze(1), x, weight.transpose(1, 2))
+
+
+def _linear16(x: torch.Tensor, layer: SLayer) -> torch.Tensor:
+    """A bf16 layer's forward product from its (K, in, out) copy: no transposed operand."""
+    assert layer.w16 is not None
+    if x.shape[0] == 1:
+        return torch.addmm(layer.b16[0], x[0], layer.w16[0].t()).unsqueeze(0)
+    return torch.baddbmm(layer.b16.unsqueeze(1), x, layer.w16t)
 
 
 def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
@@ -214,7 +224,7 @@ def forward(plan: list[SLayer], x: torch.Tensor, tape: list | None = None, train
                 y = _linear(x, layer.weight, layer.bias)
             else:  # the product in bf16, everything outside the layer in fp32
                 x = x.to(BF16)
-                y = _linear(x, layer.w16, layer.b16).float()
+                y = _linear16(x, layer).float()
             if tape is not None:
                 tape.append(x)
         elif kind == "bn":
@@ -452,17 +462,16 @@ class StackedUpdate:
             else []
         )
         self.stats = torch.zeros(self.K, 3, device=device)
-        self.n_actor = n_actor
-        self.flat16 = None
-        if s0.precision == "bf16":
-            self.flat16 = low_precision_stacked_(
-                [self.actor_plan, self.critic_state_plan, self.critic_joint_plan], self.flat
-            )
+        # agent.precision=bf16: the wide online layers' bf16 copies, per network
+        bf16 = s0.precision == "bf16"
+        self.wide_actor = low_precision_stacked_(self.actor_plan) if bf16 else []
+        self.wide_critic = (
+            low_precision_stacked_(self.critic_state_plan + self.critic_joint_plan) if bf16 else []
+        )
 
     def parameters_written(self) -> None:
         """Call after writing the online parameters from outside (a checkpoint load)."""
-        if self.flat16 is not None:
-            self.flat16.copy_(self.flat)
+        refresh_(self.wide_actor + self.wide_critic)
 
     @staticmethod
     def _buffers(members: list[list[nn.Module]]) -> dict[int, tuple[torch.Tensor, ...]]:
@@ -510,8 +519,7 @@ class StackedUpdate:
             assert g_h is not None
             backward(self.critic_state_plan, tape_s, g_h, None)
             self.critic_opt.step()
-            if self.flat16 is not None:
-                self.flat16[:, self.n_actor :].copy_(self.flat[:, self.n_actor :])
+            refresh_(self.wide_critic)
 
             tape_a: list = []
             tape_j = []
@@ -523,8 +531,7 @@ class StackedUpdate:
             assert g_a is not None
             backward(self.actor_plan, tape_a, g_a, None)
             self.actor_opt.step()
-            if self.flat16 is not None:
-                self.flat16[:, : self.n_actor].copy_(self.flat[:, : self.n_actor])
+            refresh_(self.wide_actor)
 
             if self.targets:
                 self.target_flat.lerp_(self.flat, self.tau)
