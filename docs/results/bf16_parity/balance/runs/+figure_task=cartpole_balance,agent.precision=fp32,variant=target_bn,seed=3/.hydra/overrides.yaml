@@ -1,0 +1,5 @@
+- +figure_task=cartpole_balance
+- variant=target_bn
+- seed=3
+- +experiment=paper_variants_small
+- agent.precision=fp32
