@@ -1,0 +1,9 @@
+- env=cartpole_balance
+- agent.reward_scale=10
+- seed=0
+- train.frames=600000
+- eval.every=25000
+- eval.episodes=10
+- checkpoint.every=200000
+- logger.progress=false
+- logger.tensorboard=false
