@@ -1,0 +1,4 @@
+- env=reacher_easy
+- +td3_step=schedule
+- seed=0
+- +experiment=td3_ablation

@@ -1,0 +1,4 @@
+- env=reacher_easy
+- +td3_step=smoothing
+- seed=1
+- +experiment=td3_ablation

@@ -1,0 +1,4 @@
+- env=reacher_easy
+- +td3_step=twin
+- seed=1
+- +experiment=td3_ablation
