@@ -1,6 +1,7 @@
 """Total frames/s of `population.size=K` against K=1 (a plain run), on one core.
 
-    .venv/bin/python bench/population.py [--pairs 3] [--k 5] [--tasks pendulum cartpole_balance] [--no-bf16]
+    .venv/bin/python bench/population.py [--pairs 3] [--k 5] [--tasks pendulum cartpole_balance]
+        [--no-bf16] [--out FILE]
 
 The paper's settings (preset=paper, variant=target_bn: batch norm, target networks, 400-300
 networks, batch 64, one update per agent step), one torch thread, `taskset` to one core when
@@ -80,6 +81,7 @@ def main() -> None:
     parser.add_argument("--k", type=int, default=5)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 population")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="where the JSON goes")
     args = parser.parse_args()
     from ddpg_cli.agent.update import bf16_units
 
@@ -122,9 +124,9 @@ def main() -> None:
                 line += f" {statistics.median(fps):.0f} | {statistics.median(ratios):.2f}x (pairs: {pairs}) |"
             out["rows"][task] = row
             print(line)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
