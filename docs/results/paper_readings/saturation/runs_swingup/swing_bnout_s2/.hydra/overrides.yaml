@@ -1,0 +1,9 @@
+- env=cartpole_swingup
+- network.bn_output=true
+- seed=2
+- train.frames=400000
+- eval.every=50000
+- eval.episodes=10
+- checkpoint.every=200000
+- logger.progress=false
+- logger.tensorboard=false
