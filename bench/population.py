@@ -85,7 +85,8 @@ def main() -> None:
     args = parser.parse_args()
     from ddpg_cli.agent.update import bf16_units
 
-    bf16 = not args.no_bf16 and bf16_units() is not None
+    units = bf16_units()
+    bf16 = not args.no_bf16 and units is not None
     out: dict = {
         "machine": {"cpu": cpu_model(), "python": platform.python_version()},
         "k": args.k,
@@ -96,7 +97,7 @@ def main() -> None:
 
     out["machine"]["torch"] = torch.__version__
     print(f"CPU: {out['machine']['cpu']}; torch {torch.__version__}; one thread; K={args.k}")
-    out["bf16_units"] = bf16_units()
+    out["bf16_units"] = units
     head = f"| task | plain frames/s | population of {args.k}, total frames/s | ratio |"
     print(head + (" bf16 population, total frames/s | ratio |" if bf16 else ""))
     print("|---|---|---|---|" + ("---|---|" if bf16 else ""))

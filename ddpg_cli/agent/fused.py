@@ -39,6 +39,12 @@ BF16 = torch.bfloat16
 BF16_MIN_WIDTH = 64
 
 
+def wide(layer) -> bool:
+    """A linear layer that agent.precision=bf16 multiplies in bf16: its weight's last two
+    dims (out, in; a population's has the member dim before them) both >= BF16_MIN_WIDTH."""
+    return layer.kind == "linear" and min(layer.weight.shape[-2:]) >= BF16_MIN_WIDTH
+
+
 class Layer:
     """One step of a plan, holding its module's tensors (module attribute lookups are slow).
     Built after the parameters moved into their flat tensor, so it holds the views."""
@@ -122,13 +128,8 @@ def low_precision_(plans: list[list[Layer]], flat: torch.Tensor) -> torch.Tensor
     """Give the wide linear layers of `plans` (parameters in `flat`) bf16 views of their
     weight and bias, into a bf16 copy of `flat` that is returned (None: no layer is wide
     enough). The caller refreshes the copy whenever `flat` changes."""
-    wide = [
-        layer
-        for plan in plans
-        for layer in plan
-        if layer.kind == "linear" and min(layer.weight.shape) >= BF16_MIN_WIDTH
-    ]
-    if not wide:
+    layers = [layer for plan in plans for layer in plan if wide(layer)]
+    if not layers:
         return None
     flat16 = flat.to(BF16)
     base = flat.storage_offset()
@@ -136,7 +137,7 @@ def low_precision_(plans: list[list[Layer]], flat: torch.Tensor) -> torch.Tensor
     def view(t: torch.Tensor) -> torch.Tensor:  # t's place in flat, in flat16
         return flat16.as_strided(t.shape, t.stride(), t.storage_offset() - base)
 
-    for layer in wide:
+    for layer in layers:
         layer.w16, layer.b16 = view(layer.weight), view(layer.bias)
     return flat16
 

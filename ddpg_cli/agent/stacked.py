@@ -30,7 +30,7 @@ from typing import Any, cast
 import torch
 from torch import nn
 
-from ddpg_cli.agent.fused import BF16, BF16_MIN_WIDTH, bellman_target, critic_decay, load_moments
+from ddpg_cli.agent.fused import BF16, bellman_target, critic_decay, load_moments, wide
 from ddpg_cli.agent.update import Nets, Settings, adam_state, split_like
 from ddpg_cli.errors import UserError
 
@@ -150,21 +150,21 @@ def parse_stacked(
 
 
 def low_precision_stacked_(plan: list[SLayer]) -> list[SLayer]:
-    """Give the wide linear layers of `plan` (both dims of a member's weight >=
-    BF16_MIN_WIDTH) contiguous bf16 copies of their weight in both layouts and of their
-    bias, and return those layers (refresh_ them whenever the masters change)."""
-    wide = [m for m in plan if m.kind == "linear" and min(m.weight.shape[1:]) >= BF16_MIN_WIDTH]
-    for layer in wide:
+    """Give the wide linear layers of `plan` (fused.wide: the single run's rule) contiguous
+    bf16 copies of their weight in both layouts and of their bias, and return those layers
+    (refresh_ them whenever the masters change)."""
+    layers = [m for m in plan if wide(m)]
+    for layer in layers:
         layer.w16 = torch.empty(layer.weight.shape, dtype=BF16, device=layer.weight.device)
         layer.w16t = torch.empty_like(layer.w16.transpose(1, 2), memory_format=torch.contiguous_format)
         layer.b16 = torch.empty(layer.bias.shape, dtype=BF16, device=layer.bias.device)
-    refresh_(wide)
-    return wide
+    refresh_(layers)
+    return layers
 
 
-def refresh_(wide: list[SLayer]) -> None:
-    """The bf16 copies of `wide` layers follow their fp32 masters."""
-    for layer in wide:
+def refresh_(layers: list[SLayer]) -> None:
+    """The bf16 copies of these wide layers follow their fp32 masters."""
+    for layer in layers:
         assert layer.w16 is not None
         layer.w16.copy_(layer.weight)
         layer.w16t.copy_(layer.w16.transpose(1, 2))
