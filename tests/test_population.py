@@ -41,6 +41,8 @@ def _nets(agent: DDPG) -> Nets:
         ["variant=dpg"],
         ["agent.bootstrap_bn=eval"],
         ["agent.critic_weight_decay_scope=all"],
+        ["network.bn_output=true"],
+        ["network.bn_output=true", "variant=dpg_bn"],
     ],
 )
 def test_population_update_equals_separate_updates(overrides):
