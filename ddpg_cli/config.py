@@ -255,10 +255,12 @@ class NetworkConfig:
     input of both, nothing else). Conv networks (pixels) follow `actor`, `all` and
     `critic` in their conv and fully connected layers. A config stored before this key
     existed had `all`, and loads so."""
-    bn_output: bool = False
+    bn_output: bool = True
     """mlp only, with batch norm in the actor (`bn_scope` `actor` or `all`): batch norm on
-    the actor's output layer too, before its tanh (another reading of the text's "all
-    layers of the mu network"; README "Readings")."""
+    the actor's output layer too, before its tanh (the preset's reading of the text's "all
+    layers of the mu network": without it the actor saturates and cartpole_balance is not
+    held, README "Readings"). A config stored before this key existed had none, and loads
+    so."""
     bn_momentum: float = 0.1
     """Batch norm's running-statistics rate: running <- (1 - m) running + m batch (torch's
     default 0.1; TensorFlow's batch_norm decay 0.999 is m = 0.001)."""
@@ -628,8 +630,9 @@ def load_train_config(stored: Any) -> TrainConfig:
     """A stored train config (a checkpoint's dict, a run's .hydra/config.yaml) as TrainConfig,
     keys it lacks filled with their defaults. What older versions named otherwise is
     carried over: agent.fused / agent.compile become agent.update; a config without
-    agent.critic_weight_decay_scope decayed every critic parameter (`all`), and one without
-    network.bn_scope had batch norm in the actor and the critic (`all`)."""
+    agent.critic_weight_decay_scope decayed every critic parameter (`all`), one without
+    network.bn_scope had batch norm in the actor and the critic (`all`), and one without
+    network.bn_output had none before the actor's tanh."""
     from omegaconf import OmegaConf
 
     if not isinstance(stored, dict):
@@ -644,7 +647,9 @@ def load_train_config(stored: Any) -> TrainConfig:
         else:
             agent["update"] = "fused" if agent.get("fused", True) and net_kind == "mlp" else "autograd"
     agent.setdefault("critic_weight_decay_scope", "all")
-    data.setdefault("network", {}).setdefault("bn_scope", "all")  # batch norm in both, then
+    network = data.setdefault("network", {})
+    network.setdefault("bn_scope", "all")  # batch norm in both, then
+    network.setdefault("bn_output", False)  # and none before the actor's tanh
     for (group, old), (_, new) in RENAMED.items():
         section = data.get(group)
         if isinstance(section, dict) and old in section:

@@ -74,8 +74,9 @@ def test_buffer_samples_only_filled_slots():
 
 # ---- networks ---------------------------------------------------------------------------
 def test_batch_norm_placement():
-    """The paper preset: batch norm on the state input and every layer of the actor, none in
-    the critic (network.bn_scope=actor; the text's placement, `all`, is below)."""
+    """The paper preset: batch norm on the state input and every layer of the actor, its
+    output layer's too (before the tanh), none in the critic (network.bn_scope=actor,
+    network.bn_output=true; the text's placement, `all`, is below)."""
     cfg = compose()
     actor, critic = build_networks(cfg.network, (OBS,), ACT)
     kinds = [type(m).__name__ for m in actor.net]
@@ -88,6 +89,7 @@ def test_batch_norm_placement():
         "BatchNorm1d",
         "ReLU",
         "Linear",
+        "BatchNorm1d",
         "Tanh",
     ]
     assert [type(m).__name__ for m in critic.state_net] == ["Linear", "ReLU"]
@@ -99,8 +101,8 @@ def test_batch_norm_placement():
 @pytest.mark.parametrize(
     "scope, actor_bn, critic_bn",
     [
-        ("all", [0, 2, 5], [0, 2]),
-        ("actor", [0, 2, 5], []),
+        ("all", [0, 2, 5, 8], [0, 2]),
+        ("actor", [0, 2, 5, 8], []),
         ("critic", [], [0, 2]),
         ("input", [0], [0]),
     ],
@@ -119,6 +121,9 @@ def test_bn_output_puts_batch_norm_before_the_actors_tanh_only_where_the_actor_h
     assert [type(m).__name__ for m in actor.net][-3:] == ["Linear", "BatchNorm1d", "Tanh"]
     assert actor.net[-2].num_features == ACT
     assert not any(isinstance(m, nn.BatchNorm1d) for m in critic.modules())
+    without, _ = build_networks(compose(["network.bn_output=false"]).network, (OBS,), ACT)
+    assert [type(m).__name__ for m in without.net][-3:] == ["ReLU", "Linear", "Tanh"]
+    assert len(without.net) == len(actor.net) - 1
     for scope in ("critic", "input"):
         actor, _ = build_networks(
             compose(["network.bn_output=true", f"network.bn_scope={scope}"]).network, (OBS,), ACT
@@ -453,7 +458,7 @@ def test_bn_momentum_and_eps_reach_every_batch_norm_layer():
     agent = agent_for("network.bn_momentum=0.001", "network.bn_eps=0.001", "network.bn_scope=all")
     nets = (agent.actor, agent.critic)
     layers = [m for net in nets for m in net.modules() if isinstance(m, nn.BatchNorm1d)]
-    assert len(layers) == 5  # actor: input + 2 hidden; critic: input + its layer before the action
+    assert len(layers) == 6  # actor: input, 2 hidden, output; critic: input + its layer before the action
     assert {(m.momentum, m.eps) for m in layers} == {(0.001, 0.001)}
     before = agent.actor.net[0].running_mean.clone()
     batch = random_batch()

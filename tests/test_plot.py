@@ -132,7 +132,7 @@ def test_plot_user_errors(tmp_path):
 
 
 def test_a_key_an_older_run_lacks_reads_as_the_value_it_ran_with():
-    """Runs written before network.bn_scope / agent.bootstrap_bn existed group with the runs
+    """Runs written before network.bn_scope / bn_output / agent.bootstrap_bn existed group with the runs
     that set them to their defaults (what the older code did), not as 'None'."""
     from pathlib import Path
 
@@ -142,6 +142,7 @@ def test_a_key_an_older_run_lacks_reads_as_the_value_it_ran_with():
     runs = find_runs(old)
     assert runs and all("bn_scope" not in r.config.network for r in runs)
     assert {r.value("network.bn_scope") for r in runs} == {"all"}
+    assert {r.value("network.bn_output") for r in runs} == {"False"}
     assert {r.value("agent.bootstrap_bn") for r in runs} == {"train"}
     # what the run did set still reads as set; a legacy config without the scope decayed `all`
     assert {r.value("env.action_repeat") for r in runs} == {"1", "3"}

@@ -109,9 +109,15 @@ def test_a_population_of_100_fits_the_stacked_update():
     batches = [random_batch(seed=k) for k in range(100)]
     stats, _ = stacked({key: torch.stack([b[key] for b in batches]) for key in batches[0]})
     assert stats.shape == (100, 3)
+    # a bias just before a batch norm has an exact gradient of zero, which Adam's first step
+    # turns into a step of float noise: those are left out, as in the test above
+    cancelled = cancelled_by_batch_norm(members[0].actor)
     for k in (0, 37, 99):
         torch.testing.assert_close(stats[k], separate[k].update(batches[k])[0], atol=1e-5, rtol=1e-5)
-        for p, q in zip(members[k].actor.parameters(), separate[k].actor.parameters(), strict=True):
+        pairs = zip(members[k].actor.named_parameters(), separate[k].actor.parameters(), strict=True)
+        checked = [(p, q) for (name, p), q in pairs if name not in cancelled]
+        assert len(checked) >= 10  # every weight and the batch norms' scales and shifts
+        for p, q in checked:
             torch.testing.assert_close(p, q, atol=1e-6, rtol=0)
 
 

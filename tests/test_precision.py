@@ -19,16 +19,27 @@ def _grads_after_one_update(*overrides: str) -> tuple[torch.Tensor, torch.Tensor
     return grad[:n].clone(), grad[n:].clone()
 
 
-@pytest.mark.parametrize("overrides", [[], ["network.batch_norm=false"], ["variant=dpg"]])
-def test_bf16_gradients_are_the_fp32_ones_to_bf16_precision(overrides):
-    """The same update from the same networks: each network's gradient in bf16 is within 2%
-    (norm of the difference over the norm) of the fp32 one, and not equal to it (the bf16
-    products did run)."""
+@pytest.mark.parametrize(
+    "overrides, bound",
+    [
+        ([], 5e-2),
+        (["network.bn_output=false"], 2e-2),
+        (["network.batch_norm=false"], 2e-2),
+        (["variant=dpg"], 2e-2),
+    ],
+)
+def test_bf16_gradients_are_the_fp32_ones_to_bf16_precision(overrides, bound):
+    """The same update from the same networks: each network's gradient in bf16 is within
+    `bound` (norm of the difference over the norm) of the fp32 one, and not equal to it (the
+    bf16 products did run). 2% where nothing normalises the actor's output; 5% with the
+    preset's batch norm before the tanh, whose centring leaves the output layer's gradient
+    as a small difference of large terms (measured 2.7% for the actor, against 1.6% with
+    network.bn_output=false, on this test's batch)."""
     fp32 = _grads_after_one_update(*overrides)
     bf16 = _grads_after_one_update("agent.precision=bf16", *overrides)
     for name, a, b in zip(("actor", "critic"), fp32, bf16, strict=True):
         rel = float((a - b).norm() / a.norm())
-        assert 1e-5 < rel < 2e-2, f"{name}: relative difference {rel:.2e}"
+        assert 1e-5 < rel < bound, f"{name}: relative difference {rel:.2e}"
 
 
 def test_bf16_multiplies_only_the_wide_online_layers():

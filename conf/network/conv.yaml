@@ -7,3 +7,4 @@ conv_layers: 3
 hidden_sizes: [200, 200]
 batch_norm: true
 final_init: 3.0e-4
+bn_output: false  # mlp only: conv actors have no batch norm before their tanh
