@@ -1,0 +1,5 @@
+- +figure_task=cartpole_balance
+- variant=dpg_bn
+- seed=2
+- +experiment=paper_variants_small
+- network.bn_output=True

@@ -1,0 +1,5 @@
+- +figure_task=cartpole_balance
+- variant=target_bn
+- seed=1
+- +experiment=paper_variants_small
+- network.bn_output=True

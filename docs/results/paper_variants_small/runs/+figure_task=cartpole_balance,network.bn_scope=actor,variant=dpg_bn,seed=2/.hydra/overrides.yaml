@@ -1,5 +1,0 @@
-- +figure_task=cartpole_balance
-- variant=dpg_bn
-- seed=2
-- +experiment=paper_variants_small
-- network.bn_scope=actor

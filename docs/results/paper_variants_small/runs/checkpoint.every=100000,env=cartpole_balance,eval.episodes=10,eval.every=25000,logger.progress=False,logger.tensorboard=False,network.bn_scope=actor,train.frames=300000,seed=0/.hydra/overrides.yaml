@@ -1,9 +1,0 @@
-- seed=0
-- env=cartpole_balance
-- network.bn_scope=actor
-- train.frames=300000
-- eval.every=25000
-- eval.episodes=10
-- checkpoint.every=100000
-- logger.progress=False
-- logger.tensorboard=False

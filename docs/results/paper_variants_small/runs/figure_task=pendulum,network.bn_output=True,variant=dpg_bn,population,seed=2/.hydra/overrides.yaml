@@ -1,0 +1,5 @@
+- +experiment=paper_variants_small
+- +figure_task=pendulum
+- variant=dpg_bn
+- network.bn_output=true
+- seed=2

@@ -1,0 +1,5 @@
+- +experiment=paper_variants_small
+- +figure_task=pendulum
+- variant=target_bn
+- network.bn_output=true
+- seed=0

@@ -1,5 +1,0 @@
-- +experiment=paper_variants_small
-- +figure_task=pendulum
-- variant=target_bn
-- network.bn_scope=actor
-- seed=0
