@@ -12,7 +12,9 @@ them (plot.png, scores.md, stats.md), then writes OUT/table1.md and OUT/verdicts
 - the paper's three claims as probabilities of improvement with intervals: (a) target
   networks beat none (target_bn over dpg_bn, target over dpg), (b) batch norm helps (target_bn
   over target, dpg_bn over dpg), (c) pixels reach a fraction of low-dim: the pixel runs' and
-  target_bn's normalised scores at the same frame count (`--pixel-frames`).
+  target_bn's normalised scores at the same frame count (`--pixel-frames`): it holds when
+  the pixel runs' IQM interval lies above the random level (0), and P(target_bn > pixels)
+  says whether low-dim is better.
 
 A claim holds when the whole interval of P(A > B) lies above 0.5, fails when it lies below,
 and is not shown otherwise.
@@ -147,11 +149,19 @@ def main() -> None:
         if not px or not ld:
             continue
         p, lo, hi = stats.improvement_ci(stats.complete([ld]), stats.complete([px]))
-        ipx, ild = stats.iqm(stats.complete([px])), stats.iqm(stats.complete([ld]))
+        ild = stats.iqm(stats.complete([ld]))
+        ipx, px_lo, px_hi = stats.iqm_ci(stats.complete([px]))
+        # a fraction of low-dim needs pixels above the random level (0) first
+        reach = (
+            f"holds: pixels above random, {ipx / ild:.2f} of low-dim's IQM"
+            if px_lo > 0 and ild > 0
+            else "not shown: pixels have not left the random level"
+        )
         out.append(
             f"| (c) pixels reach a fraction of low-dim, at {f:,} frames | target_bn | "
-            f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | low-dim better: "
-            f"{verdict(lo, hi)}; IQM normalised low-dim {ild:.2f}, pixels {ipx:.2f} |"
+            f"pixels | {task} | {p:.2f} | [{lo:.2f}, {hi:.2f}] | {reach} (pixels' IQM "
+            f"{ipx:.2f} [{px_lo:.2f}, {px_hi:.2f}], low-dim's {ild:.2f}); low-dim better: "
+            f"{verdict(lo, hi)} |"
         )
     text = (
         "## Table 1 form (normalised final score: IQM over seeds, 95% stratified bootstrap "
