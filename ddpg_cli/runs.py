@@ -291,7 +291,29 @@ def resume_config(cfg, overrides: list[str]):
     stored.resume = str(run_dir)
     from ddpg_cli.config import load_train_config
 
-    return load_train_config(stored)
+    resumed = load_train_config(stored)
+    record_frames(run_dir, resumed.train.frames)
+    return resumed
+
+
+def record_frames(run_dir: Path, frames: int) -> None:
+    """A resume that moves `train.frames` writes the new count into the run's
+    .hydra/config.yaml (and its members'), atomically and nothing else: the run is now one of
+    that many frames, so a later `resume=RUN_DIR` (the command an interrupted run prints)
+    continues to it, and its config says how far it was meant to go."""
+    from ddpg_cli.population import member_dirs
+
+    for d in dict.fromkeys([Path(run_dir), *member_dirs(run_dir)]):
+        path = d / ".hydra" / "config.yaml"
+        if not path.is_file():
+            continue
+        stored = OmegaConf.load(path)
+        if OmegaConf.select(stored, "train.frames") == frames:
+            continue
+        OmegaConf.update(stored, "train.frames", frames)
+        tmp = path.with_suffix(".yaml.tmp")
+        OmegaConf.save(stored, tmp)
+        os.replace(tmp, path)
 
 
 def write_status(run_dir: Path, status: str, **fields) -> None:

@@ -239,6 +239,25 @@ def test_a_sweep_job_directory_resumes_by_its_path(tmp_path):
     assert last_step(run_dir) == 1600
 
 
+def test_a_resume_that_moves_train_frames_records_it_in_the_run_config(tmp_path):
+    """`resume=DIR train.frames=N` makes the run one of N frames: its .hydra/config.yaml says
+    N afterwards, so the printed `ddpg train resume=DIR` of an interrupted extension goes on
+    to N, not to the first count."""
+    from omegaconf import OmegaConf
+
+    run_dir = tmp_path / "run"
+    proc = run_ddpg(["train", *SMALL, "train.frames=800", f"hydra.run.dir={run_dir}"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    config = run_dir / ".hydra" / "config.yaml"
+    assert OmegaConf.load(config).train.frames == 800
+    proc = run_ddpg(["train", f"resume={run_dir}", "train.frames=1200"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert OmegaConf.load(config).train.frames == 1200 and last_step(run_dir) == 1200
+    proc = run_ddpg(["train", f"resume={run_dir}"], tmp_path)  # as an interrupted run prints
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert OmegaConf.load(config).train.frames == 1200 and last_step(run_dir) == 1200
+
+
 def test_a_metrics_csv_from_before_the_frame_column_is_upgraded_when_a_run_goes_on(tmp_path):
     """Resuming a run written before `frame` and `episodes`: its rows are kept, renamed, and
     the new rows line up under the same header."""
