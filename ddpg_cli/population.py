@@ -31,7 +31,7 @@ from ddpg_cli.agent.update import Nets, Settings
 from ddpg_cli.config import POPULATION_VARIED, PopulationConfig, TrainConfig, to_dict
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, progress_bar, summary_table
-from ddpg_cli.runs import RunLock, write_status
+from ddpg_cli.runs import RunLock, record_frames, write_status
 
 
 class _NoBar:
@@ -277,6 +277,8 @@ def train_population(cfg: TrainConfig, run_dir: Path, resume: bool = False) -> f
             for t in pop.members:
                 locks.enter_context(RunLock(t.run_dir))
                 write_status(t.run_dir, "running", pid=os.getpid(), host=socket.gethostname())
+            if resume:
+                record_frames([run_dir, *(t.run_dir for t in pop.members)], cfg.train.frames)
             try:
                 values = pop.run(resume=resume)
             finally:

@@ -291,20 +291,17 @@ def resume_config(cfg, overrides: list[str]):
     stored.resume = str(run_dir)
     from ddpg_cli.config import load_train_config
 
-    resumed = load_train_config(stored)
-    record_frames(run_dir, resumed.train.frames)
-    return resumed
+    return load_train_config(stored)
 
 
-def record_frames(run_dir: Path, frames: int) -> None:
-    """A resume that moves `train.frames` writes the new count into the run's
-    .hydra/config.yaml (and its members'), atomically and nothing else: the run is now one of
-    that many frames, so a later `resume=RUN_DIR` (the command an interrupted run prints)
-    continues to it, and its config says how far it was meant to go."""
-    from ddpg_cli.population import member_dirs
-
-    for d in dict.fromkeys([Path(run_dir), *member_dirs(run_dir)]):
-        path = d / ".hydra" / "config.yaml"
+def record_frames(run_dirs: list[Path], frames: int) -> None:
+    """A resume that moves `train.frames` writes the new count into each run dir's
+    .hydra/config.yaml (a population's and its members'), atomically and nothing else: the
+    run is now one of that many frames, so a later `resume=RUN_DIR` (the command an
+    interrupted run prints) continues to it, and its config says how far it was meant to go.
+    Called with the run dirs locked, after the config was validated."""
+    for d in run_dirs:
+        path = Path(d) / ".hydra" / "config.yaml"
         if not path.is_file():
             continue
         stored = OmegaConf.load(path)

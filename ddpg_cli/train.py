@@ -35,7 +35,7 @@ from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
 from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
 from ddpg_cli.rollout import run_episodes
-from ddpg_cli.runs import RunLock, truncate_metrics, write_status
+from ddpg_cli.runs import RunLock, record_frames, truncate_metrics, write_status
 from ddpg_cli.runtime import (
     global_rng_state,
     resolve_device,
@@ -517,6 +517,8 @@ def train(cfg, run_dir: Path, resume: bool = False) -> float:
 
 
 def _train_locked(cfg, run_dir: Path, resume: bool) -> float:
+    if resume:
+        record_frames([run_dir], cfg.train.frames)
     write_status(run_dir, "running", pid=os.getpid(), host=socket.gethostname())
     try:
         trainer = Trainer(cfg, run_dir)

@@ -199,6 +199,9 @@ def test_stopping_and_resuming_a_population_restores_every_member(ddpg_here, tmp
     assert code == 0, err
     for name in ("seed=0", "seed=1"):
         assert curve(tmp_path / "cut" / name) == curve(tmp_path / "whole" / name), name
+    # the new count is the run's now: the population's config and each member's say so
+    for d in (tmp_path / "cut", tmp_path / "cut" / "seed=0", tmp_path / "cut" / "seed=1"):
+        assert OmegaConf.load(d / ".hydra" / "config.yaml").train.frames == 1600, d
 
 
 @pytest.mark.parametrize(
