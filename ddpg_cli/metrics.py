@@ -57,6 +57,26 @@ def upgrade_row(row: dict[str, str]) -> dict[str, str]:
     return row
 
 
+def replace_file(path: Path, write) -> None:
+    """`write(f)` into PATH.tmp (text, newline="" as csv wants), then one rename over `path`:
+    a reader sees the old file or the new one, never half of it."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="") as f:
+        write(f)
+    os.replace(tmp, path)
+
+
+def write_csv(path: Path, fields, rows) -> None:
+    """A whole CSV (header and rows) written over `path` by `replace_file`."""
+
+    def write(f) -> None:
+        writer = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+
+    replace_file(path, write)
+
+
 def upgrade_csv(path: Path) -> None:
     """An older metrics.csv (a run being resumed) rewritten in today's columns (`upgrade_row`)."""
     with path.open(newline="") as f:
@@ -64,12 +84,7 @@ def upgrade_csv(path: Path) -> None:
         if reader.fieldnames == CSV_COLUMNS:
             return
         rows = [upgrade_row(r) for r in reader]
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+    write_csv(path, CSV_COLUMNS, rows)
 
 
 class CSVSink:

@@ -23,7 +23,7 @@ from typing import Any, cast
 from omegaconf import OmegaConf
 
 from ddpg_cli.errors import UserError
-from ddpg_cli.metrics import CSV_COLUMNS, read_csv
+from ddpg_cli.metrics import CSV_COLUMNS, read_csv, replace_file, write_csv
 
 
 @dataclass
@@ -247,13 +247,7 @@ def truncate_metrics(path: Path, frame: int) -> int:
         fields = reader.fieldnames or CSV_COLUMNS
         rows = list(reader)
     logged = max((row_frame(r) for r in rows), default=0)
-    kept = [r for r in rows if row_frame(r) <= frame]
-    tmp = path.with_suffix(".csv.tmp")
-    with tmp.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(kept)
-    os.replace(tmp, path)
+    write_csv(path, fields, [r for r in rows if row_frame(r) <= frame])
     return max(logged - frame, 0)
 
 
@@ -308,17 +302,13 @@ def record_frames(run_dirs: list[Path], frames: int) -> None:
         if OmegaConf.select(stored, "train.frames") == frames:
             continue
         OmegaConf.update(stored, "train.frames", frames)
-        tmp = path.with_suffix(".yaml.tmp")
-        OmegaConf.save(stored, tmp)
-        os.replace(tmp, path)
+        replace_file(path, lambda f, cfg=stored: OmegaConf.save(cfg, f))
 
 
 def write_status(run_dir: Path, status: str, **fields) -> None:
     """status.json: `running`, `done` or `failed` (with the error), replaced atomically."""
-    path = Path(run_dir) / "status.json"
-    tmp = path.with_suffix(".json.tmp")
     fields = {
         k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in fields.items()
     }  # strict JSON: no NaN or Infinity
-    tmp.write_text(json.dumps({"status": status, **fields}) + "\n")
-    os.replace(tmp, path)
+    text = json.dumps({"status": status, **fields}) + "\n"
+    replace_file(Path(run_dir) / "status.json", lambda f: f.write(text))
