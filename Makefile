@@ -29,7 +29,7 @@ test: install
 test-fast: install
 	$(BIN)/python -m pytest -m "not slow and not thorough" $(PYTEST_ARGS)
 
-# about 3 minutes: fails if preset=tuned or preset=td3 stops learning cartpole_swingup
+# about 4 minutes: fails if preset=tuned or preset=td3 stops learning cartpole_swingup
 check-tuned: install
 	$(BIN)/python -m pytest -m slow -k "tuned_preset or td3_preset" $(PYTEST_ARGS)
 

@@ -1,11 +1,13 @@
-"""Frames/s of preset=td3 against preset=tuned, in one run, on one core.
+"""Frames/s of preset=td3 against preset=tuned, and of its update fused against autograd,
+in one run, on one core.
 
     .venv/bin/python bench/presets.py [--pairs 3]
 
 cartpole_swingup, 20k frames after each preset's own warm-up (tuned: 4000 random frames and
 action repeat 2; td3: 10,000 and repeat 1), one torch thread pinned to one core,
-alternating tuned / td3 in fresh processes; frames/s over the frames after the first
-episode past warm-up (bench/population.py's window). Writes bench/results/presets.json.
+alternating tuned / td3 / td3 with agent.update=autograd in fresh processes; frames/s over
+the frames after the first episode past warm-up (bench/population.py's window). Writes
+bench/results/presets.json.
 """
 
 from __future__ import annotations
@@ -24,6 +26,11 @@ TIMING = {  # frames per episode, frames to run, warm-up frames
     "tuned": {"cartpole_swingup": (1000, 26000, 4000)},
     "td3": {"cartpole_swingup": (1000, 32000, 10000)},
 }
+ROWS = {  # name: (preset, extra overrides)
+    "tuned": ("tuned", ()),
+    "td3": ("td3", ()),
+    "td3_autograd": ("td3", ("agent.update=autograd",)),
+}
 
 
 def main() -> None:
@@ -32,27 +39,35 @@ def main() -> None:
     args = parser.parse_args()
     import torch
 
-    fps: dict[str, list[float]] = {"tuned": [], "td3": []}
+    fps: dict[str, list[float]] = {name: [] for name in ROWS}
     with tempfile.TemporaryDirectory() as tmp_name:
         for _ in range(args.pairs):
-            for preset in ("tuned", "td3"):
+            for name, (preset, extra) in ROWS.items():
                 warmup = TIMING[preset]["cartpole_swingup"][2]
-                over = (f"preset={preset}", f"agent.warmup_frames={warmup}")
-                fps[preset].append(run("cartpole_swingup", 1, Path(tmp_name), over, TIMING[preset]))
-    ratios = [b / a for a, b in zip(fps["tuned"], fps["td3"], strict=True)]
+                over = (f"preset={preset}", f"agent.warmup_frames={warmup}", *extra)
+                fps[name].append(run("cartpole_swingup", 1, Path(tmp_name), over, TIMING[preset]))
+
+    def ratios(a: str, b: str) -> list[float]:
+        return [y / x for x, y in zip(fps[a], fps[b], strict=True)]
+
     out = {
         "machine": {"cpu": cpu_model(), "torch": torch.__version__},
         "task": "cartpole_swingup",
         "fps": fps,
-        "ratios_td3_over_tuned": ratios,
-        "median_ratio": statistics.median(ratios),
+        "ratios_td3_over_tuned": ratios("tuned", "td3"),
+        "median_ratio": statistics.median(ratios("tuned", "td3")),
+        "ratios_fused_over_autograd": ratios("td3_autograd", "td3"),
+        "median_fused_over_autograd": statistics.median(ratios("td3_autograd", "td3")),
     }
     print(f"CPU: {out['machine']['cpu']}; torch {torch.__version__}; one thread")
-    print("| preset | frames/s (median) | per pair |")
+    print("| run | frames/s (median) | per pair |")
     print("|---|---|---|")
-    for preset, values in fps.items():
-        print(f"| {preset} | {statistics.median(values):.0f} | {', '.join(f'{v:.0f}' for v in values)} |")
-    print(f"td3 / tuned: {out['median_ratio']:.2f}x (pairs: {', '.join(f'{r:.2f}' for r in ratios)})")
+    for name, values in fps.items():
+        print(f"| {name} | {statistics.median(values):.0f} | {', '.join(f'{v:.0f}' for v in values)} |")
+    labels = {"td3 / tuned": "ratios_td3_over_tuned", "td3 fused / autograd": "ratios_fused_over_autograd"}
+    for label, key in labels.items():
+        rs = out[key]
+        print(f"{label}: {statistics.median(rs):.2f}x (pairs: {', '.join(f'{r:.2f}' for r in rs)})")
     RESULTS.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {RESULTS}")
 

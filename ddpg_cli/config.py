@@ -52,14 +52,19 @@ def check_update(update: str, net_kind: str) -> None:
 
 
 def fused_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
-    """What agent.update=fused does not compute (TD3's changes, the input trunk)."""
-    return [
+    """What agent.update=fused does not compute (the input trunk's LayerNorm)."""
+    return ["network.trunk_dim>0"] if network.trunk_dim > 0 else []
+
+
+def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
+    """What a population's stacked update does not compute: the fused update's gaps, and
+    TD3's changes (one critic, the action at the critic's second layer)."""
+    return fused_unsupported(agent, network) + [
         name
         for name, on in (
             ("agent.critics>1", agent.critics > 1),
             ("agent.target_noise>0", agent.target_noise > 0),
             ("agent.actor_delay>1", agent.actor_delay > 1),
-            ("network.trunk_dim>0", network.trunk_dim > 0),
             ("network.critic_action_layer=1", network.critic_action_layer == 1),
         )
         if on

@@ -105,9 +105,9 @@ def check_population(cfg: TrainConfig) -> None:
         )
     if cfg.agent.cudagraphs:
         raise UserError("population.size>1 does not capture CUDA graphs: set agent.cudagraphs=false")
-    from ddpg_cli.config import fused_unsupported
+    from ddpg_cli.config import stacked_unsupported
 
-    beyond = fused_unsupported(cfg.agent, cfg.network)
+    beyond = stacked_unsupported(cfg.agent, cfg.network)
     if beyond:
         raise UserError(f"population.size>1 runs DDPG's fused update, not {', '.join(beyond)}")
 

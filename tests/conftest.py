@@ -190,9 +190,10 @@ def random_batch(n: int = 64, seed: int = 0) -> dict[str, torch.Tensor]:
 def cancelled_by_batch_norm(module) -> set[str]:
     """Biases that shift the input of a batch norm by a constant (directly, or through one
     linear layer): the batch norm removes the shift, so their exact gradient is zero; and
-    the running mean of that batch norm, which follows the shift."""
+    the running mean of that batch norm, which follows the shift. Every Sequential inside
+    `module` is read, a `Critics`' heads too."""
     names = []
-    for prefix, seq in module.named_children():
+    for prefix, seq in module.named_modules():
         layers = list(seq.named_children()) if isinstance(seq, torch.nn.Sequential) else []
         for i, (n, m) in enumerate(layers):
             after = [type(x) for _, x in layers[i + 1 : i + 3]]

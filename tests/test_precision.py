@@ -26,6 +26,7 @@ def _grads_after_one_update(*overrides: str) -> tuple[torch.Tensor, torch.Tensor
         (["network.bn_output=false"], 2e-2),
         (["network.batch_norm=false"], 2e-2),
         (["variant=dpg"], 2e-2),
+        (["preset=td3", "agent.actor_delay=1"], 2e-2),  # both critics; an actor step in this update
     ],
 )
 def test_bf16_gradients_are_the_fp32_ones_to_bf16_precision(overrides, bound):
@@ -51,7 +52,8 @@ def test_bf16_multiplies_only_the_wide_online_layers():
     agent = agent_for("agent.precision=bf16")
     up = agent.updater
     assert agent.precision == "bf16" and up.flat16 is not None and up.flat16.dtype == BF16
-    wide = [(p, layer) for p in (up.actor_plan, up.critic_joint_plan, up.critic_state_plan) for layer in p]
+    critic = up.critics[0]
+    wide = [(p, layer) for p in (up.actor_plan, critic.joint, critic.state) for layer in p]
     shapes = sorted(
         tuple(layer.weight.shape) for _, layer in wide if layer.kind == "linear" and layer.w16 is not None
     )
@@ -60,7 +62,7 @@ def test_bf16_multiplies_only_the_wide_online_layers():
         if layer.w16 is not None:
             assert layer.w16.untyped_storage().data_ptr() == up.flat16.untyped_storage().data_ptr()
             torch.testing.assert_close(layer.w16.float(), layer.weight, atol=0.02, rtol=1e-2)
-    for plan in (up.t_actor_plan, up.t_critic_state_plan, up.t_critic_joint_plan):
+    for plan in (up.t_actor_plan, up.t_critics[0].state, up.t_critics[0].joint):
         assert all(layer.w16 is None for layer in plan)
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from tests.conftest import ACT, OBS, agent_for, compose, random_batch
+from tests.conftest import ACT, OBS, agent_for, cancelled_by_batch_norm, compose, random_batch
 
 TD3 = ["agent.update=autograd", "network.batch_norm=false"]
 
@@ -154,17 +154,81 @@ def test_the_input_trunk_and_orthogonal_init():
     assert out.shape == (4, ACT) and critic(torch.randn(4, OBS), out).shape == (2, 4)
 
 
-@pytest.mark.parametrize(
-    "override", ["agent.critics=2", "agent.target_noise=0.2", "agent.actor_delay=2", "network.trunk_dim=50"]
-)
-def test_the_fused_update_says_what_it_does_not_compute_and_runs_autograd(override, capsys):
-    agent = agent_for(override)
+def test_the_fused_update_says_what_it_does_not_compute_and_runs_autograd(capsys):
+    agent = agent_for("network.trunk_dim=50")
     assert agent.update_kind == "autograd"
     out = capsys.readouterr().err
-    assert f"agent.update=fused computes DDPG's own update, not {override.split('=')[0]}" in out
+    assert "agent.update=fused computes DDPG's own update, not network.trunk_dim>0" in out
     assert "uses agent.update=autograd" in out and len(out.strip().splitlines()) == 1
-    assert agent_for(override, "agent.update=autograd").update_kind == "autograd"  # silent
+    assert agent_for("network.trunk_dim=50", "agent.update=autograd").update_kind == "autograd"  # silent
     assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        ["preset=td3"],  # all three changes, the action at the critic's input, no batch norm
+        *(
+            pytest.param(o, marks=pytest.mark.thorough)
+            for o in (
+                ["agent.critics=2"],  # with the paper preset's batch norm in the actor
+                ["agent.target_noise=0.2", "agent.target_noise_clip=0.1"],
+                ["agent.actor_delay=3"],
+                ["network.critic_action_layer=1"],
+                ["network.critic_action_layer=1", "network.bn_scope=critic"],  # batch norm on Q's input
+                ["agent.critics=3", "network.bn_scope=all"],  # batch norm in every critic
+                ["agent.critics=2", "agent.target_noise=0.2", "agent.bootstrap_bn=eval"],
+                ["preset=td3", "agent.critic_weight_decay=0.01"],
+                ["preset=td3", "variant=dpg"],  # no target networks: bootstrapped from the online nets
+            )
+        ),
+    ],
+)
+def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys):
+    """TD3's changes through agent.update=fused (silently: nothing said) equal the autograd
+    update: 30 updates on random batches (n-step discounts and prioritized weights in every
+    other one), the target-smoothing noise drawn from the same generator state in both;
+    every parameter, target, batch-norm buffer and Adam moment to 2e-6, losses and TD errors
+    to 3e-6, and the actor's Adam step count is the delayed one."""
+    fused = agent_for(*overrides, "agent.update=fused")
+    assert fused.update_kind == "fused" and capsys.readouterr().err == ""
+    plain = agent_for(*overrides, "agent.update=autograd")
+    delay = plain.cfg.actor_delay
+    for i in range(30):
+        b = random_batch(seed=i)
+        if i % 2:
+            g = torch.Generator().manual_seed(100 + i)
+            b["discount"] = 0.99 ** torch.randint(1, 4, (64,), generator=g).float()
+            b["weights"] = torch.rand(64, generator=g)
+        torch.manual_seed(1000 + i)
+        got = fused.update(b)
+        got = (got[0].clone(), got[1].clone())
+        torch.manual_seed(1000 + i)
+        torch.testing.assert_close(got, plain.update(b), atol=3e-6, rtol=1e-5)
+    assert fused.updater.updates == plain.updater.updates == 30
+    for name, module in plain.modules().items():
+        other = fused.modules()[name].state_dict()
+        skip = cancelled_by_batch_norm(module)
+        for key, value in module.state_dict().items():
+            if key not in skip:
+                torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
+    for opt_name, steps in (("actor_opt", 30 // delay), ("critic_opt", 30)):
+        state = getattr(plain, opt_name).state_dict()
+        moments = getattr(fused, opt_name).state_dict()
+        assert float(moments["step"]) == float(state["step"]) == steps
+        for key in ("exp_avg", "exp_avg_sq"):
+            torch.testing.assert_close(moments[key], state[key], atol=1e-7, rtol=1e-4)
+
+
+def test_a_population_refuses_td3s_changes_in_one_line():
+    from ddpg_cli.config import typed
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.population import check_population
+
+    for override in ("agent.critics=2", "agent.actor_delay=2", "network.critic_action_layer=1"):
+        cfg = typed(compose(["population.size=2", override]))
+        with pytest.raises(UserError, match=f"not {override.split('=')[0]}"):
+            check_population(cfg)
 
 
 def test_decay_scope_with_twin_critics_spares_each_output_layer():
@@ -186,7 +250,7 @@ def test_td3_ablation_adds_one_change_at_a_time():
     def keys(step: str) -> dict:
         cfg = typed(compose(["+experiment=td3_ablation", f"+td3_step={step}"]))
         assert (cfg.network.hidden_sizes, cfg.agent.batch_size, cfg.agent.tau) == ([256, 256], 100, 5e-3)
-        assert cfg.agent.update == "autograd" and not cfg.network.batch_norm and cfg.train.frames == 100_000
+        assert cfg.agent.update == "fused" and not cfg.network.batch_norm and cfg.train.frames == 100_000
         assert cfg.network.critic_action_layer == 1
         return {
             "twin": cfg.agent.critics,

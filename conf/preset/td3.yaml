@@ -5,7 +5,7 @@
 # Adam 1e-3, batch 100, tau 0.005, Gaussian exploration 0.1, 10,000 random frames, action
 # repeat 1, no L2, no batch norm).
 # Every departure from the paper, and the measurement behind it, is in the README
-# ("The td3 preset"). The fused update does not compute TD3's changes: autograd.
+# ("The td3 preset"). The fused update computes TD3's changes (tested equal to autograd).
 defaults:
   - override /noise: gaussian
 
@@ -20,7 +20,6 @@ agent:
   tau: 5.0e-3
   batch_size: 100
   warmup_frames: 10000
-  update: autograd
   critics: 2
   target_noise: 0.2
   target_noise_clip: 0.5

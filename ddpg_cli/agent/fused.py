@@ -365,23 +365,68 @@ class Adam:
         )
 
 
+def heads_of(critic: nn.Module) -> list[Any]:
+    """The critics of a `Critics` (TD3's twins), or the one critic."""
+    return list(cast(Any, critic).heads) if hasattr(critic, "heads") else [critic]
+
+
+class CriticPlan:
+    """One critic's two plans: the state layers (empty when the action joins at the input)
+    and the joint layers after the action joins; `h_dim` is the width of the state part
+    of the joint input, the action's columns come after it."""
+
+    __slots__ = ("state", "joint", "h_dim")
+
+    def __init__(self, critic: Any, act_dim: int) -> None:
+        self.state, self.joint = parse(critic.state_net), parse(critic.joint_net)
+        first_joint = next(m for m in critic.joint_net if isinstance(m, nn.Linear))
+        self.h_dim = first_joint.in_features - act_dim
+
+    def q(self, obs, action, tape_state=None, tape_joint=None) -> torch.Tensor:
+        h = forward(self.state, obs, tape_state)
+        return forward(self.joint, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
+
+    def q_eval(self, obs, action) -> torch.Tensor:
+        h = forward_eval(self.state, obs)
+        return forward_eval(self.joint, torch.cat([h, action], dim=1)).squeeze(1)
+
+    def backward(self, tape_state: list, tape_joint: list, g: torch.Tensor) -> None:
+        """The critic's parameter gradients from dL/dQ (batch, 1); the state layers' only
+        where there are any (the action at the input: none)."""
+        cols = slice(0, self.h_dim) if self.state else None
+        g_h = backward(self.joint, tape_joint, g, cols)
+        if self.state:
+            assert g_h is not None  # input_cols given: the input's gradient comes back
+            backward(self.state, tape_state, g_h, None)
+
+    def action_grad(self, tape_joint: list, g: torch.Tensor) -> torch.Tensor:
+        """dQ/da from a joint pass recorded on `tape_joint`, no parameter gradients."""
+        g_a = backward(self.joint, tape_joint, g, slice(self.h_dim, None), param_grads=False)
+        assert g_a is not None
+        return g_a
+
+
 class FusedUpdate:
-    """The update of DDPG with MLP networks, without autograd (see the module docstring).
+    """The update of DDPG with MLP networks, without autograd (see the module docstring),
+    and TD3's changes on it: several critics with the clipped double-Q target
+    (agent.critics), target policy smoothing (agent.target_noise) and the delayed actor and
+    target step (agent.actor_delay), as AutogradUpdate computes them.
     It moves the networks' parameters into its flat tensors: they stay the modules'
     parameters (views), so the modules, checkpoints and `act` see every step."""
 
     def __init__(self, nets: Nets, settings: Settings, device: torch.device) -> None:
         self.gamma, self.tau, self.reward_scale = settings.gamma, settings.tau, settings.reward_scale
-        actor, critic = cast(Any, nets.actor), cast(Any, nets.critic)  # Actor, Critic
-        # the width of the critic's state features: the action's columns come after them
-        self.h_dim = [m for m in critic.state_net if isinstance(m, nn.Linear)][-1].out_features
+        self.target_noise, self.target_noise_clip = settings.target_noise, settings.target_noise_clip
+        self.actor_delay = settings.actor_delay
+        self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
+        actor, critic = cast(Any, nets.actor), nets.critic  # Actor, Critic or Critics
+        act_dim = [m for m in actor.net if isinstance(m, nn.Linear)][-1].out_features
         n_actor = sum(p.numel() for p in actor.parameters())
         self.flat, grad = flatten_([actor, critic], with_grad=True)
         assert grad is not None
         self.grad = grad
         self.actor_plan = parse(actor.net)
-        self.critic_state_plan = parse(critic.state_net)
-        self.critic_joint_plan = parse(critic.joint_net)
+        self.critics = [CriticPlan(c, act_dim) for c in heads_of(critic)]
         self.actor_opt = Adam(
             self.flat[:n_actor], self.grad[:n_actor], settings.actor_lr, params=list(actor.parameters())
         )
@@ -397,8 +442,7 @@ class FusedUpdate:
             self.target_flat, _ = flatten_([nets.actor_target, nets.critic_target], with_grad=False)
         t_actor, t_critic = (cast(Any, m) for m in nets.bootstrap())
         self.t_actor_plan = parse(t_actor.net)
-        self.t_critic_state_plan = parse(t_critic.state_net)
-        self.t_critic_joint_plan = parse(t_critic.joint_net)
+        self.t_critics = [CriticPlan(c, act_dim) for c in heads_of(t_critic)]
         self.bootstrap_eval = settings.bootstrap_bn == "eval"
         self.bn_pairs = (
             (bn_statistics([nets.actor_target, nets.critic_target]), bn_statistics([actor, critic]))
@@ -413,9 +457,8 @@ class FusedUpdate:
         self.n_actor = n_actor
         self.flat16 = None
         if settings.precision == "bf16":
-            self.flat16 = low_precision_(
-                [self.actor_plan, self.critic_state_plan, self.critic_joint_plan], self.flat
-            )
+            plans = [self.actor_plan, *(p for c in self.critics for p in (c.state, c.joint))]
+            self.flat16 = low_precision_(plans, self.flat)
 
     def parameters_written(self) -> None:
         """Call after writing the online parameters from outside (a checkpoint load)."""
@@ -427,66 +470,83 @@ class FusedUpdate:
         with torch.no_grad():
             return forward_eval(self.actor_plan, obs)
 
-    def _q(self, state_plan, joint_plan, obs, action, tape_state=None, tape_joint=None):
-        h = forward(state_plan, obs, tape_state)
-        return forward(joint_plan, torch.cat([h, action], dim=1), tape_joint).squeeze(1)
-
     def __call__(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         return self.step(*batch_args(batch))
 
     def step(
         self, obs, action, reward, next_obs, terminated, discount=None, weights=None
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        batch = obs.shape[0]
         with torch.no_grad():
-            # target: y = r + gamma^m (1 - d) Q'(s', mu'(s'))  (m = 1 without n-step)
-            next_q = self._bootstrap_q(next_obs)
-            y = bellman_target(reward, next_q, terminated, discount, self.gamma, self.reward_scale)
+            td_error = self._critic_step(obs, action, reward, next_obs, terminated, discount, weights)
+            self.updates += 1
+            if self.updates % self.actor_delay == 0:
+                self._actor_step(obs)
+        return self.stats, td_error
 
-            # critic: grad of mean w (q - y)^2  (w = 1 unless prioritized)
+    def _critic_step(self, obs, action, reward, next_obs, terminated, discount, weights) -> torch.Tensor:
+        """One Adam step of the critic(s) on y = r + gamma^m (1 - d) min_i Q_i'(s', a')
+        (m = 1 without n-step; one critic: its own Q'); returns the first critic's TD errors.
+        Each critic's gradient is that of mean w (q_i - y)^2 (w = 1 unless prioritized)."""
+        batch = obs.shape[0]
+        next_q = self._bootstrap_q(next_obs)
+        y = bellman_target(reward, next_q, terminated, discount, self.gamma, self.reward_scale)
+        qs, diffs, losses = [], [], []
+        for head in self.critics:
             tape_s: list = []
             tape_j: list = []
-            q = self._q(self.critic_state_plan, self.critic_joint_plan, obs, action, tape_s, tape_j)
+            q = head.q(obs, action, tape_s, tape_j)
             diff = q - y
             wdiff = diff if weights is None else diff * weights
-            torch.mean(wdiff * diff, dim=0, out=self.stats[0])
-            torch.mean(q, dim=0, out=self.stats[2])
-            g = wdiff.mul(2.0 / batch).unsqueeze(1)
-            g_h = backward(self.critic_joint_plan, tape_j, g, slice(0, self.h_dim))
-            assert g_h is not None  # input_cols given: the input's gradient comes back
-            backward(self.critic_state_plan, tape_s, g_h, None)
-            self.critic_opt.step()
-            if self.flat16 is not None:
-                self.flat16[self.n_actor :].copy_(self.flat[self.n_actor :])
+            head.backward(tape_s, tape_j, wdiff.mul(2.0 / batch).unsqueeze(1))
+            qs.append(q)
+            diffs.append(diff)
+            losses.append(wdiff * diff)
+        if len(self.critics) == 1:
+            torch.mean(losses[0], dim=0, out=self.stats[0])
+            torch.mean(qs[0], dim=0, out=self.stats[2])
+        else:  # as AutogradUpdate sums them: each critic's mean loss, then their sum
+            torch.sum(torch.stack(losses).mean(dim=1), dim=0, out=self.stats[0])
+            torch.mean(torch.stack(qs), out=self.stats[2])
+        self.critic_opt.step()
+        if self.flat16 is not None:
+            self.flat16[self.n_actor :].copy_(self.flat[self.n_actor :])
+        return diffs[0]
 
-            # actor: grad of -mean Q(s, mu(s)) through the updated critic, actor weights only
-            tape_a: list = []
-            tape_j = []
-            a = forward(self.actor_plan, obs, tape_a)
-            q_pi = self._q(self.critic_state_plan, self.critic_joint_plan, obs, a, None, tape_j)
-            torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
-            g = torch.full((batch, 1), -1.0 / batch, device=obs.device)
-            g_a = backward(self.critic_joint_plan, tape_j, g, slice(self.h_dim, None), param_grads=False)
-            assert g_a is not None
-            backward(self.actor_plan, tape_a, g_a, None)
-            self.actor_opt.step()
-            if self.flat16 is not None:
-                self.flat16[: self.n_actor].copy_(self.flat[: self.n_actor])
-
-            if self.targets:
-                self.target_flat.lerp_(self.flat, self.tau)
-            if self.bn_pairs is not None:
-                torch._foreach_lerp_(*self.bn_pairs, self.tau)
-        return self.stats, diff
+    def _actor_step(self, obs) -> None:
+        """One Adam step of the actor up the first critic's Q(s, mu(s)) (the critic as it
+        now is), actor weights only; then the soft update of every target."""
+        batch = obs.shape[0]
+        tape_a: list = []
+        tape_j: list = []
+        a = forward(self.actor_plan, obs, tape_a)
+        head = self.critics[0]
+        q_pi = head.q(obs, a, None, tape_j)
+        torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
+        g_a = head.action_grad(tape_j, torch.full((batch, 1), -1.0 / batch, device=obs.device))
+        backward(self.actor_plan, tape_a, g_a, None)
+        self.actor_opt.step()
+        if self.flat16 is not None:
+            self.flat16[: self.n_actor].copy_(self.flat[: self.n_actor])
+        if self.targets:
+            self.target_flat.lerp_(self.flat, self.tau)
+        if self.bn_pairs is not None:
+            torch._foreach_lerp_(*self.bn_pairs, self.tau)
 
     def _bootstrap_q(self, next_obs: torch.Tensor) -> torch.Tensor:
-        """Q'(s', mu'(s')): in train mode, or from running statistics (bootstrap_bn=eval)."""
-        if not self.bootstrap_eval:
-            next_a = forward(self.t_actor_plan, next_obs)
-            return self._q(self.t_critic_state_plan, self.t_critic_joint_plan, next_obs, next_a)
-        next_a = forward_eval(self.t_actor_plan, next_obs)
-        h = forward_eval(self.t_critic_state_plan, next_obs)
-        return forward_eval(self.t_critic_joint_plan, torch.cat([h, next_a], dim=1)).squeeze(1)
+        """Q'(s', a') with a' = mu'(s') (plus clipped noise with agent.target_noise), the
+        minimum over the target critics when there are several; in train mode, or from
+        running statistics (bootstrap_bn=eval)."""
+        run = forward_eval if self.bootstrap_eval else forward
+        next_a = run(self.t_actor_plan, next_obs)
+        if self.target_noise > 0:  # the same draw, in the same order, as AutogradUpdate's
+            clip = self.target_noise_clip
+            eps = (torch.randn_like(next_a) * self.target_noise).clamp_(-clip, clip)
+            next_a = (next_a + eps).clamp_(-1.0, 1.0)
+        qs = [
+            c.q_eval(next_obs, next_a) if self.bootstrap_eval else c.q(next_obs, next_a)
+            for c in self.t_critics
+        ]
+        return qs[0] if len(qs) == 1 else torch.stack(qs).min(dim=0).values
 
 
 class GraphedStep:
