@@ -70,8 +70,11 @@ def test_target_smoothing_adds_clipped_noise_to_the_target_action():
     assert not torch.allclose(y, y0)
 
 
-def test_a_delayed_actor_and_targets_step_every_d_critic_updates():
-    agent = agent_for(*TD3, "agent.actor_delay=3")
+@pytest.mark.parametrize("update", ["autograd", "fused"])
+def test_a_delayed_actor_and_targets_step_every_d_critic_updates(update):
+    keys = (f"agent.update={update}", "network.batch_norm=false", "agent.actor_delay=3")
+    agent = agent_for(*keys)
+    assert agent.update_kind == update
     actor0 = [p.clone() for p in agent.actor.parameters()]
     target0 = [p.clone() for p in agent.critic_target.parameters()]
     moved = []
@@ -88,7 +91,7 @@ def test_a_delayed_actor_and_targets_step_every_d_critic_updates():
     assert moved == [False, False, True, False, False, True]
     # where the delay stands is part of the checkpoint
     state = agent.state_dict()
-    other = agent_for(*TD3, "agent.actor_delay=3")
+    other = agent_for(*keys)
     other.load_state_dict(state)
     assert other.updater.updates == 6
 
