@@ -255,6 +255,7 @@ def test_td3_ablation_adds_one_change_at_a_time():
         assert (cfg.network.hidden_sizes, cfg.agent.batch_size, cfg.agent.tau) == ([256, 256], 100, 5e-3)
         assert cfg.agent.update == "fused" and not cfg.network.batch_norm and cfg.train.frames == 100_000
         assert cfg.network.critic_action_layer == 1
+        assert cfg.buffer.n_step == 1  # the committed figure's setting; preset=td3 has 3
         return {
             "twin": cfg.agent.critics,
             "smoothing": cfg.agent.target_noise,

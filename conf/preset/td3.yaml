@@ -3,7 +3,8 @@
 # the clipped double-Q target, target policy smoothing, a delayed actor and target update;
 # Spinning Up's settings otherwise (256-256 networks, the action at the critic's input,
 # Adam 1e-3, batch 100, tau 0.005, Gaussian exploration 0.1, 10,000 random frames, action
-# repeat 1, no L2, no batch norm).
+# repeat 1, no L2, no batch norm); and 3-step returns (DrQ-v2's; measured over 4 tasks x 5
+# seeds, docs/results/learning: median final return higher on each task than with 1 step).
 # Every departure from the paper, and the measurement behind it, is in the README
 # ("The td3 preset"). The fused update computes TD3's changes (tested equal to autograd).
 defaults:
@@ -28,3 +29,5 @@ noise:
   sigma: 0.1
 env:
   action_repeat: 1
+buffer:
+  n_step: 3
