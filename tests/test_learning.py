@@ -51,11 +51,11 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
 def test_td3_preset_learns_cartpole_swingup(tmp_path):
     """The regression check of preset=td3 (`make check-tuned` runs it too, about 2.5
     minutes): seed 0, 50k frames of cartpole_swingup (10k of them random), the best of the
-    evaluations at 30k-50k above 250. Measured (fused update): 0 / 132 / 180 / 310 / 472 at
-    10k-50k frames; seed 1 0 / 150 / 157 / 383 / 0 (an evaluation can collapse on the way up,
-    so the check reads the best, not the last). The same preset with the action at the
-    critic's second layer (the paper's) never passed 156 in 100k frames, a cart that does not
-    swing up."""
+    evaluations at 30k-50k above 400. Measured (fused update, 3-step returns): 0 / 330 /
+    607 / 744 / 834 at 10k-50k frames. With 1-step returns it was 0 / 132 / 180 / 310 / 472
+    (seed 1: 0 / 150 / 157 / 383 / 0: an evaluation can collapse on the way up, so the check
+    reads the best, not the last); the preset with the action at the critic's second layer
+    (the paper's) never passed 156 in 100k frames, a cart that does not swing up."""
     evals = eval_curve(
         tmp_path,
         "td3",
@@ -68,4 +68,4 @@ def test_td3_preset_learns_cartpole_swingup(tmp_path):
     print("cartpole_swingup eval curve (preset=td3, seed 0):", evals)
     assert [s for s, _ in evals] == [10000, 20000, 30000, 40000, 50000]
     assert evals[0][1] < 50  # the untrained actor holds the pole down: the check can fail
-    assert max(r for _, r in evals[2:]) > 250, evals
+    assert max(r for _, r in evals[2:]) > 400, evals
