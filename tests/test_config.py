@@ -148,16 +148,20 @@ def _flat(cfg, prefix: str = "") -> dict:
     return out
 
 
-def test_tuned_preset_differs_from_the_paper_only_where_the_readme_says():
-    """preset=tuned changes exactly the keys of the README's tuned-preset table, to the
-    values that table gives; preset=paper changes nothing."""
+@pytest.mark.parametrize(
+    "preset, heading", [("tuned", "## The tuned preset"), ("td3", "#### preset=td3's departures")]
+)
+def test_a_preset_differs_from_the_paper_only_where_the_readme_says(preset, heading):
+    """preset=tuned and preset=td3 change exactly the keys of their README tables, to the
+    values those tables give, from the paper values they give; preset=paper changes
+    nothing."""
     import re
 
-    paper, tuned = _flat(compose()), _flat(compose(["preset=tuned"]))
+    paper, other = _flat(compose()), _flat(compose([f"preset={preset}"]))
     assert _flat(compose(["preset=paper"])) == paper
-    changed = {k: tuned[k] for k in tuned if tuned[k] != paper[k]}
+    changed = {k: other[k] for k in other if other[k] != paper[k]}
     readme = (CONF.parent / "README.md").read_text()
-    section = readme.split("## The tuned preset", 1)[1].split("\n## ", 1)[0]
+    section = re.split(r"\n#{2,4} ", readme.split(heading, 1)[1], maxsplit=1)[0]
     rows = re.findall(r"^\| `([\w.]+)` \| ([^|]+) \| ([^|]+) \|", section, re.M)
     documented = {key: value.strip() for key, _, value in rows}
     assert set(documented) == set(changed), (sorted(documented), sorted(changed))
