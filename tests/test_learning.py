@@ -49,10 +49,10 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
 
 @pytest.mark.slow
 def test_td3_preset_learns_cartpole_swingup(tmp_path):
-    """The regression check of preset=td3 (`make check-tuned` runs it too, about 2.5
-    minutes): seed 0, 50k frames of cartpole_swingup (10k of them random), the best of the
-    evaluations at 30k-50k above 400. Measured (fused update, 3-step returns): 0 / 330 /
-    607 / 744 / 834 at 10k-50k frames. With 1-step returns it was 0 / 132 / 180 / 310 / 472
+    """The regression check of preset=td3 (`make check-tuned` runs it too, about 2
+    minutes): seed 0, 40k frames of cartpole_swingup (10k of them random), the best of the
+    evaluations at 30k and 40k above 400. Measured (fused update, 3-step returns): 0 / 330 /
+    607 / 744 at 10k-40k frames (834 at 50k). With 1-step returns it was 0 / 132 / 180 / 310 / 472
     (seed 1: 0 / 150 / 157 / 383 / 0: an evaluation can collapse on the way up, so the check
     reads the best, not the last); the preset with the action at the critic's second layer
     (the paper's) never passed 156 in 100k frames, a cart that does not swing up."""
@@ -61,11 +61,11 @@ def test_td3_preset_learns_cartpole_swingup(tmp_path):
         "td3",
         "preset=td3",
         "env=cartpole_swingup",
-        "train.frames=50000",
+        "train.frames=40000",
         "eval.every=10000",
         "eval.episodes=5",
     )
     print("cartpole_swingup eval curve (preset=td3, seed 0):", evals)
-    assert [s for s, _ in evals] == [10000, 20000, 30000, 40000, 50000]
+    assert [s for s, _ in evals] == [10000, 20000, 30000, 40000]
     assert evals[0][1] < 50  # the untrained actor holds the pole down: the check can fail
     assert max(r for _, r in evals[2:]) > 400, evals
