@@ -86,11 +86,9 @@ def run(task: str, k: int, tmp: Path, overrides: tuple[str, ...] = (), timing=TA
 
 def breakdown_worker(k: int, precision: str) -> None:
     """One stacked update of k members and its products, timed alone (median us); JSON out."""
-    import time
-
     import numpy as np
     from hydra import compose, initialize_config_dir
-    from throughput import update_products
+    from throughput import median_us, update_products
 
     from ddpg_cli.agent.ddpg import STATS
     from ddpg_cli.cli import conf_dir
@@ -114,23 +112,14 @@ def breakdown_worker(k: int, precision: str) -> None:
                 t.buffer.add(obs, a, r, nxt, term, term or trunc)
                 obs = t.env.reset()[0] if term or trunc else nxt
 
-        def median_us(fn, n: int = 200, repeats: int = 5) -> float:
-            per = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                for _ in range(n):
-                    fn()
-                per.append((time.perf_counter() - t0) / n * 1e6)
-            return statistics.median(per)
-
         def update() -> None:
             pop.update_all(0.0)
 
         median_us(update, 50, 1)  # warm
-        update_us = median_us(update)
+        update_us = median_us(update, 200)
         products = update_products(update)
         median_us(products, 50, 1)
-        products_us = median_us(products)
+        products_us = median_us(products, 200)
     print(json.dumps({"k": k, "update_us": update_us, "products_us": products_us}))
 
 

@@ -167,6 +167,17 @@ def sb3_worker(args) -> None:
 
 
 # ---- the limit ----------------------------------------------------------------------------
+def median_us(fn, n: int, repeats: int = 5) -> float:
+    """Microseconds a call of `fn` takes: the median over `repeats` loops of `n` calls."""
+    per = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        per.append((time.perf_counter() - t0) / n * 1e6)
+    return statistics.median(per)
+
+
 def limit_worker(args) -> None:
     """Env step, actor at batch 1 and sample+update, each timed alone (median us)."""
     import numpy as np
@@ -198,15 +209,6 @@ def limit_worker(args) -> None:
     env = make_env(cfg.env, 0)
     obs_shape, act_dim = env.observation_space.shape, env.action_space.shape[0]
     rng = np.random.default_rng(0)
-
-    def median_us(fn, n: int, repeats: int = 5) -> float:
-        per = []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            per.append((time.perf_counter() - t0) / n * 1e6)
-        return statistics.median(per)
 
     buffer = make_buffer(cfg.buffer, obs_shape, act_dim, 0)
     obs, _ = env.reset(seed=0)

@@ -27,7 +27,7 @@ from typing import Any, cast
 import torch
 from torch import nn
 
-from ddpg_cli.agent.networks import bn_statistics, decayed
+from ddpg_cli.agent.networks import Critics, bn_statistics, decayed
 from ddpg_cli.agent.update import Nets, Settings, adam_state, batch_args, split_like
 from ddpg_cli.errors import UserError
 
@@ -367,7 +367,7 @@ class Adam:
 
 def heads_of(critic: nn.Module) -> list[Any]:
     """The critics of a `Critics` (TD3's twins), or the one critic."""
-    return list(cast(Any, critic).heads) if hasattr(critic, "heads") else [critic]
+    return list(critic.heads) if isinstance(critic, Critics) else [critic]
 
 
 class CriticPlan:
