@@ -52,8 +52,15 @@ def check_update(update: str, net_kind: str) -> None:
 
 
 def fused_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
-    """What agent.update=fused does not compute (the input trunk's LayerNorm)."""
-    return ["network.trunk_dim>0"] if network.trunk_dim > 0 else []
+    """What agent.update=fused does not compute (LayerNorm: the input trunk's, the critic's)."""
+    return [
+        name
+        for name, on in (
+            ("network.trunk_dim>0", network.trunk_dim > 0),
+            ("network.critic_layer_norm", network.critic_layer_norm),
+        )
+        if on
+    ]
 
 
 def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
@@ -280,6 +287,9 @@ class NetworkConfig:
     trunk_dim: int = 0
     """mlp only: an input trunk of this width, Linear + LayerNorm + tanh (DrQ-v2's), in front
     of the hidden layers of actor and critic; 0: none."""
+    critic_layer_norm: bool = False
+    """mlp only: LayerNorm after each of the critic's hidden linear layers, before its ReLU
+    (after batch norm where both are on)."""
     init: Init = Init.fan_in
     """`fan_in`: the paper's U[-1/sqrt(f), 1/sqrt(f)] with final layers U[-final_init,
     final_init]; `orthogonal`: every linear weight orthogonal (gain 1), biases 0 (DrQ-v2's;

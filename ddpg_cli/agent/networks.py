@@ -36,10 +36,12 @@ def _linear(n_in: int, n_out: int) -> nn.Linear:
     return layer
 
 
-def _hidden(n_in: int, n_out: int, batch_norm: bool) -> list[nn.Module]:
+def _hidden(n_in: int, n_out: int, batch_norm: bool, layer_norm: bool = False) -> list[nn.Module]:
     layers: list[nn.Module] = [_linear(n_in, n_out)]
     if batch_norm:
         layers.append(nn.BatchNorm1d(n_out))
+    if layer_norm:
+        layers.append(nn.LayerNorm(n_out))
     layers.append(nn.ReLU())
     return layers
 
@@ -101,23 +103,25 @@ class Critic(nn.Module):
         trunk_dim: int = 0,
         input_bn: bool | None = None,
         action_layer: int = 2,
+        layer_norm: bool = False,
     ) -> None:
         """`action_layer`: the layer the action joins, 2 (the paper's: after the first
-        hidden layer, which sees the state alone) or 1 (with the state at the input)."""
+        hidden layer, which sees the state alone) or 1 (with the state at the input);
+        `layer_norm`: LayerNorm after every hidden linear layer, before its ReLU."""
         super().__init__()
         first, *rest = hidden_sizes
         input_bn = batch_norm if input_bn is None else input_bn
         layers: list[nn.Module] = [nn.BatchNorm1d(obs_dim)] if input_bn else []
         layers += trunk(obs_dim, trunk_dim)
         if action_layer == 2:
-            layers += _hidden(trunk_dim or obs_dim, first, batch_norm)
+            layers += _hidden(trunk_dim or obs_dim, first, batch_norm, layer_norm)
         else:
             rest = list(hidden_sizes)
         self.state_net = nn.Sequential(*layers)
         joint: list[nn.Module] = []
         n_in = (first if action_layer == 2 else trunk_dim or obs_dim) + act_dim
         for n_out in rest:
-            joint += _hidden(n_in, n_out, batch_norm=False)
+            joint += _hidden(n_in, n_out, batch_norm=False, layer_norm=layer_norm)
             n_in = n_out
         out = nn.Linear(n_in, 1)
         final_init_(out, final_init)
@@ -268,6 +272,8 @@ def build_networks(
             )
         if net_cfg.bn_output:
             raise UserError("network.bn_output is for network=mlp; set network.bn_output=false")
+        if net_cfg.critic_layer_norm:
+            raise UserError("network.critic_layer_norm is for network=mlp")
         conv_critic = (
             ConvCritic(obs_shape, act_dim, net_cfg, critic_bn[0])
             if critics == 1
@@ -293,7 +299,14 @@ def build_networks(
 
     def one_critic() -> Critic:
         layer = int(net_cfg.critic_action_layer)
-        return Critic(*common, critic_bn[0], *tail, input_bn=critic_bn[1], action_layer=layer)
+        return Critic(
+            *common,
+            critic_bn[0],
+            *tail,
+            input_bn=critic_bn[1],
+            action_layer=layer,
+            layer_norm=bool(net_cfg.critic_layer_norm),
+        )
 
     critic: nn.Module = one_critic() if critics == 1 else Critics([one_critic() for _ in range(critics)])
     if net_cfg.init == "orthogonal":
