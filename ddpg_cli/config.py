@@ -51,24 +51,14 @@ def check_update(update: str, net_kind: str) -> None:
         )
 
 
-def fused_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
-    """What agent.update=fused does not compute (LayerNorm: the input trunk's, the critic's)."""
+def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
+    """What a population's stacked update does not compute, of what the fused update does:
+    TD3's changes (one critic, the action at the critic's second layer) and LayerNorm."""
     return [
         name
         for name, on in (
             ("network.trunk_dim>0", network.trunk_dim > 0),
             ("network.critic_layer_norm", network.critic_layer_norm),
-        )
-        if on
-    ]
-
-
-def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
-    """What a population's stacked update does not compute: the fused update's gaps, and
-    TD3's changes (one critic, the action at the critic's second layer)."""
-    return fused_unsupported(agent, network) + [
-        name
-        for name, on in (
             ("agent.critics>1", agent.critics > 1),
             ("agent.target_noise>0", agent.target_noise > 0),
             ("agent.actor_delay>1", agent.actor_delay > 1),

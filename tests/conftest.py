@@ -69,6 +69,15 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.thorough)
 
 
+@pytest.fixture(autouse=True)
+def torch_threads():
+    """A Trainer built in process sets torch's thread count (train.threads, runtime.py); each
+    test gets back the count it started with, so no test's numbers depend on the order."""
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def ddpg_here(tmp_path, monkeypatch, capsys):
     """`ddpg ARGS` in this process, through the CLI's own `main`, from tmp_path: returns

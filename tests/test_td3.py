@@ -157,14 +157,24 @@ def test_the_input_trunk_and_orthogonal_init():
     assert out.shape == (4, ACT) and critic(torch.randn(4, OBS), out).shape == (2, 4)
 
 
-def test_the_fused_update_says_what_it_does_not_compute_and_runs_autograd(capsys):
-    agent = agent_for("network.trunk_dim=50")
-    assert agent.update_kind == "autograd"
-    out = capsys.readouterr().err
-    assert "agent.update=fused computes DDPG's own update, not network.trunk_dim>0" in out
-    assert "uses agent.update=autograd" in out and len(out.strip().splitlines()) == 1
-    assert agent_for("network.trunk_dim=50", "agent.update=autograd").update_kind == "autograd"  # silent
-    assert capsys.readouterr().err == ""
+def test_the_critics_layer_norm():
+    from ddpg_cli.agent.networks import build_networks
+    from ddpg_cli.config import typed
+    from ddpg_cli.errors import UserError
+
+    for layer in (1, 2):
+        cfg = typed(compose([f"network.critic_action_layer={layer}", "network.critic_layer_norm=true", *TD3]))
+        actor, critic = build_networks(cfg.network, (OBS,), ACT, critics=2)
+        assert not any(isinstance(m, nn.LayerNorm) for m in actor.modules())
+        for head in critic.heads:
+            kinds = [type(m) for seq in (head.state_net, head.joint_net) for m in seq]
+            linears = [i for i, k in enumerate(kinds) if k is nn.Linear]
+            for i in linears[:-1]:  # each hidden layer: Linear, LayerNorm, ReLU; not the output
+                assert kinds[i + 1 : i + 3] == [nn.LayerNorm, nn.ReLU], kinds
+            assert kinds.count(nn.LayerNorm) == 2
+    with pytest.raises(UserError, match="network.critic_layer_norm is for network=mlp"):
+        pixels = typed(compose(["variant=pixels", "network.critic_layer_norm=true"]))
+        build_networks(pixels.network, (9, 84, 84), ACT)
 
 
 @pytest.mark.parametrize(
@@ -183,6 +193,10 @@ def test_the_fused_update_says_what_it_does_not_compute_and_runs_autograd(capsys
                 ["agent.critics=2", "agent.target_noise=0.2", "agent.bootstrap_bn=eval"],
                 ["preset=td3", "agent.critic_weight_decay=0.01"],
                 ["preset=td3", "variant=dpg"],  # no target networks: bootstrapped from the online nets
+                ["preset=td3", "network.critic_layer_norm=true"],
+                ["network.critic_layer_norm=true", "network.bn_scope=all", "agent.bootstrap_bn=eval"],
+                ["preset=td3", "network.trunk_dim=50", "network.init=orthogonal"],
+                ["network.trunk_dim=16", "network.critic_layer_norm=true"],  # the paper's batch norm too
             )
         ),
     ],
@@ -228,7 +242,12 @@ def test_a_population_refuses_td3s_changes_in_one_line():
     from ddpg_cli.errors import UserError
     from ddpg_cli.population import check_population
 
-    for override in ("agent.critics=2", "agent.actor_delay=2", "network.critic_action_layer=1"):
+    for override in (
+        "agent.critics=2",
+        "agent.actor_delay=2",
+        "network.critic_action_layer=1",
+        "network.critic_layer_norm=true",
+    ):
         cfg = typed(compose(["population.size=2", override]))
         with pytest.raises(UserError, match=f"not {override.split('=')[0]}"):
             check_population(cfg)

@@ -4,7 +4,8 @@ On a CPU the 400x300 matmuls of an update already run near the core's peak; the 
 eager autograd update is small-op and bookkeeping overhead (graph building, the optimiser's
 Python, one kernel per parameter tensor). This module computes exactly the update of
 `AutogradUpdate` (agent/update.py) with the same aten kernels autograd would call (addmm, mm,
-native_batch_norm and its backward, threshold/tanh backward) and no graph:
+native_batch_norm / native_layer_norm and their backwards, threshold/tanh backward) and no
+graph:
 
 - every parameter of the actor and the critic lives in one flat tensor (the modules'
   parameters are views into it), and so do their targets: the soft update is one `lerp_`;
@@ -80,9 +81,11 @@ class Layer:
         self.w16 = None  # bf16 views of weight and bias (agent.precision=bf16), see low_precision_
         if m is None:
             return
-        t = cast(Any, m)  # a Linear or BatchNorm1d: its attributes are tensors
+        t = cast(Any, m)  # a Linear, BatchNorm1d or LayerNorm: its attributes are tensors
         self.weight, self.bias = t.weight, t.bias
         self.weight_grad, self.bias_grad = t.weight.grad, t.bias.grad
+        if kind == "ln":
+            self.eps = t.eps
         if kind == "bn":
             self.running_mean, self.running_var = t.running_mean, t.running_var
             self.num_batches_tracked = t.num_batches_tracked
@@ -90,7 +93,7 @@ class Layer:
 
 
 def parse(seq: nn.Sequential) -> list[Layer]:
-    """A Sequential of Linear / BatchNorm1d / ReLU / Tanh as a list of Layers (call it
+    """A Sequential of Linear / BatchNorm1d / LayerNorm / ReLU / Tanh as a list of Layers (call it
     after `flatten_`: the layers keep the tensors they find)."""
     plan: list[Layer] = []
     for m in seq:
@@ -98,6 +101,10 @@ def parse(seq: nn.Sequential) -> list[Layer]:
             plan.append(Layer("linear", m))
         elif isinstance(m, nn.BatchNorm1d):
             plan.append(Layer("bn", m))
+        elif isinstance(m, nn.LayerNorm):
+            if not m.elementwise_affine or m.bias is None or len(m.normalized_shape) != 1:
+                raise TypeError("the fused update has a rule for LayerNorm over one dim, with its affine")
+            plan.append(Layer("ln", m))
         elif isinstance(m, nn.ReLU):
             plan.append(Layer("relu"))
         elif isinstance(m, nn.Tanh):
@@ -167,6 +174,10 @@ def forward(plan: list[Layer], x: torch.Tensor, tape: list | None = None) -> tor
             layer.num_batches_tracked.add_(1)
             if tape is not None:
                 tape.append((mean, invstd))
+        elif kind == "ln":
+            y, mean, rstd = aten.native_layer_norm(x, layer.weight.shape, layer.weight, layer.bias, layer.eps)
+            if tape is not None:
+                tape.append((mean, rstd))
         elif kind == "relu":
             y = torch.relu(x)
         else:
@@ -188,6 +199,8 @@ def forward_eval(plan: list[Layer], x: torch.Tensor) -> torch.Tensor:
             x = aten.native_batch_norm(
                 x, layer.weight, layer.bias, layer.running_mean, layer.running_var, False, 0.0, layer.eps
             )[0]
+        elif kind == "ln":
+            x = aten.native_layer_norm(x, layer.weight.shape, layer.weight, layer.bias, layer.eps)[0]
         elif kind == "relu":
             x = torch.relu_(x)
         else:
@@ -226,6 +239,25 @@ def backward(
                 invstd,
                 True,
                 layer.eps,
+                [need_input, param_grads, param_grads],
+            )
+            if param_grads:
+                layer.weight_grad.copy_(gw)
+                layer.bias_grad.copy_(gb)
+            if i == 0:
+                return gx
+            grad = gx
+        elif kind == "ln":
+            mean, rstd = tape.pop()
+            need_input = not (i == 0 and input_cols is None)
+            gx, gw, gb = aten.native_layer_norm_backward(
+                grad,
+                x,
+                layer.weight.shape,
+                mean,
+                rstd,
+                layer.weight,
+                layer.bias,
                 [need_input, param_grads, param_grads],
             )
             if param_grads:

@@ -27,7 +27,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ddpg_cli.agent.networks import Critics, bn_statistics, decayed
-from ddpg_cli.config import check_update, fused_unsupported
+from ddpg_cli.config import check_update
 from ddpg_cli.errors import UserError
 
 STATS = ("critic_loss", "actor_loss", "q_mean")
@@ -37,22 +37,12 @@ STATS = ("critic_loss", "actor_loss", "q_mean")
 def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
     """The implementation `agent.update` names (configs from before that key name it with
     agent.fused / agent.compile: config.load_train_config carries that over). A combination
-    that cannot run is refused in one line; `fused` with what it does not compute (TD3's
-    changes, the input trunk) says so in one line and runs the autograd update."""
+    that cannot run is refused in one line."""
     value: object = agent_cfg.update
     if callable(value):  # a DictConfig's own .update method: the config was never typed
         raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
     kind = str(value)
     check_update(kind, str(net_cfg.kind))
-    beyond = fused_unsupported(agent_cfg, net_cfg)
-    if kind == "fused" and beyond:
-        from ddpg_cli.metrics import console
-
-        console.print(
-            f"agent.update=fused computes DDPG's own update, not {', '.join(beyond)}: "
-            "this run uses agent.update=autograd (the same arithmetic, slower)"
-        )
-        return "autograd"
     return kind
 
 
