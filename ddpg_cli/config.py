@@ -53,12 +53,14 @@ def check_update(update: str, net_kind: str) -> None:
 
 def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]:
     """What a population's stacked update does not compute, of what the fused update does:
-    TD3's changes (one critic, the action at the critic's second layer) and LayerNorm."""
+    TD3's changes (one critic, the action at the critic's second layer), LayerNorm and the
+    pre-tanh penalty."""
     return [
         name
         for name, on in (
             ("network.trunk_dim>0", network.trunk_dim > 0),
             ("network.critic_layer_norm", network.critic_layer_norm),
+            ("agent.actor_pre_tanh_penalty>0", agent.actor_pre_tanh_penalty > 0),
             ("agent.critics>1", agent.critics > 1),
             ("agent.target_noise>0", agent.target_noise > 0),
             ("agent.actor_delay>1", agent.actor_delay > 1),
@@ -214,6 +216,11 @@ class AgentConfig:
     actor_delay: int = 1
     """TD3's delay: the actor and the target networks step once every this many critic
     updates (1: every update, as DDPG)."""
+    actor_pre_tanh_penalty: float = 0.0
+    """The actor's loss adds this times the mean square of its pre-tanh outputs u: an actor
+    saturated at |a| = 1 (tanh passes no gradient there; what leaves cartpole_swingup's
+    stuck runs pushing into the wall) is pulled back into tanh's range. 0: none (the
+    paper's, TD3's)."""
     bootstrap_bn: BootstrapBN = BootstrapBN.train
     """With batch norm, how the Bellman target's networks normalise: `train` (the
     statistics of the batch of s', as every network of the update does) or `eval` (their
@@ -225,6 +232,7 @@ class AgentConfig:
         check_range("agent.target_noise", self.target_noise, low=0)
         check_range("agent.target_noise_clip", self.target_noise_clip, low=0, low_open=True)
         check_range("agent.actor_delay", self.actor_delay, low=1)
+        check_range("agent.actor_pre_tanh_penalty", self.actor_pre_tanh_penalty, low=0)
         check_range("agent.actor_lr", self.actor_lr, low=0, low_open=True)
         check_range("agent.critic_lr", self.critic_lr, low=0, low_open=True)
         check_range("agent.critic_weight_decay", self.critic_weight_decay, low=0)

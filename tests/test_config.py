@@ -182,6 +182,7 @@ def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in
         ("eval", "video"),
         ("network", "bn_scope"),
         ("network", "bn_output"),
+        ("network", "critic_layer_norm"),
     )
     for group, key in keys:
         del old[group][key]
@@ -194,6 +195,7 @@ def test_a_config_stored_by_an_older_version_loads_typed_with_defaults_filled_in
     assert cfg.agent.critic_weight_decay_scope == "all"  # what it was trained with
     assert cfg.network.bn_scope == "all" and compose().network.bn_scope == "actor"  # the same
     assert cfg.network.bn_output is False and compose().network.bn_output is True
+    assert cfg.network.critic_layer_norm is False  # none before the key, and none by default
     assert cfg.eval.video is False and cfg.logger.wandb is False  # defaults filled in
     assert cfg.logger.tensorboard is False
     assert to_dict(cfg)["agent"]["update"] == "autograd"  # saved again as plain strings

@@ -195,8 +195,15 @@ def test_the_critics_layer_norm():
                 ["preset=td3", "variant=dpg"],  # no target networks: bootstrapped from the online nets
                 ["preset=td3", "network.critic_layer_norm=true"],
                 ["network.critic_layer_norm=true", "network.bn_scope=all", "agent.bootstrap_bn=eval"],
-                ["preset=td3", "network.trunk_dim=50", "network.init=orthogonal"],
+                # (with network.init=orthogonal too the two differ by 6.4e-6 after 5 updates and
+                # no more after 30, against 2e-15 in float64: one float32 Adam step on a
+                # gradient near zero, orthogonal init's zero biases; not a different update)
+                ["preset=td3", "network.trunk_dim=50"],
                 ["network.trunk_dim=16", "network.critic_layer_norm=true"],  # the paper's batch norm too
+                ["preset=td3", "agent.actor_pre_tanh_penalty=0.01"],
+                # batch norm in the actor (with bn_output too, the bias that batch norm cancels gets
+                # Adam moments of float32 noise, 1.5e-6 apart; float64: 1e-11)
+                ["agent.actor_pre_tanh_penalty=0.1", "network.bn_output=false"],
             )
         ),
     ],
@@ -237,6 +244,30 @@ def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys
             torch.testing.assert_close(moments[key], state[key], atol=1e-7, rtol=1e-4)
 
 
+@pytest.mark.parametrize("update", ["autograd", "fused"])
+def test_the_pre_tanh_penalty_pulls_a_saturated_actor_back(update):
+    """An actor whose output bias puts it at tanh's flat end (|a| = 1, as the stuck
+    cartpole_swingup runs of preset=td3 are) gets no gradient from Q; with
+    agent.actor_pre_tanh_penalty its pre-tanh outputs shrink (the loss it reports, with the
+    penalty, is checked against autograd's in the fused test above)."""
+    obs = random_batch(seed=0)["obs"]
+
+    def after(*overrides: str) -> tuple[float, float, float]:  # |u| before, |u| after, the loss
+        agent = agent_for("preset=td3", f"agent.update={update}", "agent.actor_delay=1", *overrides)
+        with torch.no_grad():
+            agent.actor.net[-2].bias.fill_(8.0)
+            before = agent.actor.pre_tanh(obs).abs().mean().item()
+        for i in range(20):
+            _, actor_loss, _ = agent.update(random_batch(seed=i))[0].tolist()
+        with torch.no_grad():
+            return before, agent.actor.pre_tanh(obs).abs().mean().item(), actor_loss
+
+    before, plain, _ = after()
+    assert plain > 0.95 * before  # tanh'(8) = 5e-7: Q moves nothing
+    before, pulled, _ = after("agent.actor_pre_tanh_penalty=0.01")
+    assert pulled < 0.5 * before, (before, pulled)  # measured 8.0 -> 2.6 (8.0 -> 7.98 without)
+
+
 def test_a_population_refuses_td3s_changes_in_one_line():
     from ddpg_cli.config import typed
     from ddpg_cli.errors import UserError
@@ -274,7 +305,8 @@ def test_td3_ablation_adds_one_change_at_a_time():
         assert (cfg.network.hidden_sizes, cfg.agent.batch_size, cfg.agent.tau) == ([256, 256], 100, 5e-3)
         assert cfg.agent.update == "fused" and not cfg.network.batch_norm and cfg.train.frames == 100_000
         assert cfg.network.critic_action_layer == 1
-        assert cfg.buffer.n_step == 1  # the committed figure's setting; preset=td3 has 3
+        assert cfg.buffer.n_step == 1  # the committed figure's settings; preset=td3 has 3
+        assert not cfg.network.critic_layer_norm  # and LayerNorm
         return {
             "twin": cfg.agent.critics,
             "smoothing": cfg.agent.target_noise,

@@ -8,13 +8,16 @@
 #   +schedule   + exploration annealed from 0.5 to 0.1 over the first 50k frames
 #   ddpg train -m +experiment=td3_ablation hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   ddpg plot outputs/multirun/td3_ablation/<date> group_by=+td3_step
-# Every step keeps 1-step returns (buffer.n_step=1: preset=td3's before its 3-step
-# default), the setting the committed figure docs/results/td3_ablation was measured at.
+# Every step keeps 1-step returns and no LayerNorm in the critic (buffer.n_step=1,
+# network.critic_layer_norm=false: preset=td3's before its 3-step and LayerNorm defaults),
+# the settings the committed figure docs/results/td3_ablation was measured at.
 defaults:
   - override /preset: td3
 
 buffer:
   n_step: 1
+network:
+  critic_layer_norm: false
 
 train:
   frames: 100000

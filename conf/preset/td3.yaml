@@ -3,8 +3,9 @@
 # the clipped double-Q target, target policy smoothing, a delayed actor and target update;
 # Spinning Up's settings otherwise (256-256 networks, the action at the critic's input,
 # Adam 1e-3, batch 100, tau 0.005, Gaussian exploration 0.1, 10,000 random frames, action
-# repeat 1, no L2, no batch norm); and 3-step returns (DrQ-v2's; measured over 4 tasks x 5
-# seeds, docs/results/learning: median final return higher on each task than with 1 step).
+# repeat 1, no L2, no batch norm); 3-step returns (DrQ-v2's; docs/results/learning_td3_nolayernorm:
+# 4 tasks x 5 seeds, median final return higher on each task than with 1 step); and a
+# LayerNorm after each hidden layer of the critics (docs/results/learning).
 # Every departure from the paper, and the measurement behind it, is in the README
 # ("The td3 preset"). The fused update computes TD3's changes (tested equal to autograd).
 defaults:
@@ -14,6 +15,7 @@ network:
   hidden_sizes: [256, 256]
   batch_norm: false
   critic_action_layer: 1
+  critic_layer_norm: true
 agent:
   actor_lr: 1.0e-3
   critic_lr: 1.0e-3

@@ -450,6 +450,7 @@ class FusedUpdate:
         self.gamma, self.tau, self.reward_scale = settings.gamma, settings.tau, settings.reward_scale
         self.target_noise, self.target_noise_clip = settings.target_noise, settings.target_noise_clip
         self.actor_delay = settings.actor_delay
+        self.pre_tanh_penalty = settings.pre_tanh_penalty
         self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
         actor, critic = cast(Any, nets.actor), nets.critic  # Actor, Critic or Critics
         act_dim = [m for m in actor.net if isinstance(m, nn.Linear)][-1].out_features
@@ -555,7 +556,13 @@ class FusedUpdate:
         q_pi = head.q(obs, a, None, tape_j)
         torch.mean(q_pi, dim=0, out=self.stats[1]).neg_()
         g_a = head.action_grad(tape_j, torch.full((batch, 1), -1.0 / batch, device=obs.device))
-        backward(self.actor_plan, tape_a, g_a, None)
+        if self.pre_tanh_penalty:  # + penalty * mean(u^2) over the pre-tanh output u
+            u, a = tape_a.pop()
+            self.stats[1].add_(torch.mean(torch.square(u)), alpha=self.pre_tanh_penalty)
+            g_u = aten.tanh_backward(g_a, a).add_(u, alpha=2.0 * self.pre_tanh_penalty / u.numel())
+            backward(self.actor_plan[:-1], tape_a, g_u, None)
+        else:
+            backward(self.actor_plan, tape_a, g_a, None)
         self.actor_opt.step()
         if self.flat16 is not None:
             self.flat16[: self.n_actor].copy_(self.flat[: self.n_actor])

@@ -91,6 +91,10 @@ class Actor(nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs)
 
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before its tanh (agent.actor_pre_tanh_penalty)."""
+        return self.net[:-1](obs)
+
 
 class Critic(nn.Module):
     def __init__(
@@ -188,6 +192,10 @@ class ConvActor(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(obs))
+
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before its tanh (agent.actor_pre_tanh_penalty)."""
+        return self.head[:-1](self.encoder(obs))
 
 
 class ConvCritic(nn.Module):

@@ -14,7 +14,7 @@ of the network, in the order of `module.parameters()` (`adam_state`).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:
     from ddpg_cli.config import AgentConfig, NetworkConfig
@@ -112,6 +112,7 @@ class Settings:
     target_noise: float = 0.0
     target_noise_clip: float = 0.5
     actor_delay: int = 1
+    pre_tanh_penalty: float = 0.0
     bootstrap_bn: str = "train"
     precision: str = "fp32"
 
@@ -128,6 +129,7 @@ class Settings:
             target_noise=float(agent_cfg.target_noise),
             target_noise_clip=float(agent_cfg.target_noise_clip),
             actor_delay=int(agent_cfg.actor_delay),
+            pre_tanh_penalty=float(agent_cfg.actor_pre_tanh_penalty),
             bootstrap_bn=str(agent_cfg.bootstrap_bn),
             precision=str(agent_cfg.precision),
         )
@@ -294,11 +296,16 @@ class AutogradUpdate:
         return td_error
 
     def actor_step(self, obs) -> None:
-        """One Adam step of the actor up the (first) critic's Q, then the soft target update."""
+        """One Adam step of the actor up the (first) critic's Q (less the pre-tanh penalty),
+        then the soft target update."""
         actor, critic = self.nets.actor, self.nets.critic
         critic.requires_grad_(False)
         q_of = critic.heads[0] if isinstance(critic, Critics) else critic
-        actor_loss = -q_of(obs, actor(obs)).mean()
+        if self.s.pre_tanh_penalty:
+            pre = cast(Any, actor).pre_tanh(obs)  # Actor's and ConvActor's
+            actor_loss = -q_of(obs, torch.tanh(pre)).mean() + self.s.pre_tanh_penalty * pre.square().mean()
+        else:
+            actor_loss = -q_of(obs, actor(obs)).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
