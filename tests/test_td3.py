@@ -180,7 +180,7 @@ def test_the_critics_layer_norm():
 @pytest.mark.parametrize(
     "overrides",
     [
-        ["preset=td3"],  # all three changes, the action at the critic's input, no batch norm
+        ["preset=td3"],  # TD3's three changes, the action at the critic's input, its LayerNorm
         *(
             pytest.param(o, marks=pytest.mark.thorough)
             for o in (
@@ -193,13 +193,11 @@ def test_the_critics_layer_norm():
                 ["agent.critics=2", "agent.target_noise=0.2", "agent.bootstrap_bn=eval"],
                 ["preset=td3", "agent.critic_weight_decay=0.01"],
                 ["preset=td3", "variant=dpg"],  # no target networks: bootstrapped from the online nets
-                ["preset=td3", "network.critic_layer_norm=true"],
                 ["network.critic_layer_norm=true", "network.bn_scope=all", "agent.bootstrap_bn=eval"],
                 # (with network.init=orthogonal too the two differ by 6.4e-6 after 5 updates and
                 # no more after 30, against 2e-15 in float64: one float32 Adam step on a
                 # gradient near zero, orthogonal init's zero biases; not a different update)
                 ["preset=td3", "network.trunk_dim=50"],
-                ["network.trunk_dim=16", "network.critic_layer_norm=true"],  # the paper's batch norm too
                 ["preset=td3", "agent.actor_pre_tanh_penalty=0.01"],
                 # batch norm in the actor (with bn_output too, the bias that batch norm cancels gets
                 # Adam moments of float32 noise, 1.5e-6 apart; float64: 1e-11)

@@ -226,40 +226,26 @@ def backward(
             grad = _linear_backward(layer, x, grad, param_grads, input_cols if i == 0 else None)
             if i == 0:
                 return grad
-        elif kind == "bn":
-            mean, invstd = tape.pop()
-            need_input = not (i == 0 and input_cols is None)
-            gx, gw, gb = aten.native_batch_norm_backward(
-                grad,
-                x,
-                layer.weight,
-                layer.running_mean,
-                layer.running_var,
-                mean,
-                invstd,
-                True,
-                layer.eps,
-                [need_input, param_grads, param_grads],
-            )
-            if param_grads:
-                layer.weight_grad.copy_(gw)
-                layer.bias_grad.copy_(gb)
-            if i == 0:
-                return gx
-            grad = gx
-        elif kind == "ln":
-            mean, rstd = tape.pop()
-            need_input = not (i == 0 and input_cols is None)
-            gx, gw, gb = aten.native_layer_norm_backward(
-                grad,
-                x,
-                layer.weight.shape,
-                mean,
-                rstd,
-                layer.weight,
-                layer.bias,
-                [need_input, param_grads, param_grads],
-            )
+        elif kind in ("bn", "ln"):
+            mean, invstd = tape.pop()  # batch norm's per feature, layer norm's per row
+            mask = [not (i == 0 and input_cols is None), param_grads, param_grads]
+            if kind == "bn":
+                gx, gw, gb = aten.native_batch_norm_backward(
+                    grad,
+                    x,
+                    layer.weight,
+                    layer.running_mean,
+                    layer.running_var,
+                    mean,
+                    invstd,
+                    True,
+                    layer.eps,
+                    mask,
+                )
+            else:
+                gx, gw, gb = aten.native_layer_norm_backward(
+                    grad, x, layer.weight.shape, mean, invstd, layer.weight, layer.bias, mask
+                )
             if param_grads:
                 layer.weight_grad.copy_(gw)
                 layer.bias_grad.copy_(gb)
