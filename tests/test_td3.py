@@ -260,7 +260,7 @@ def test_the_pre_tanh_penalty_pulls_a_saturated_actor_back(update):
         with torch.no_grad():
             return before, agent.actor.pre_tanh(obs).abs().mean().item(), actor_loss
 
-    before, plain, _ = after()
+    before, plain, _ = after("agent.actor_pre_tanh_penalty=0")  # preset=td3 has 0.01
     assert plain > 0.95 * before  # tanh'(8) = 5e-7: Q moves nothing
     before, pulled, _ = after("agent.actor_pre_tanh_penalty=0.01")
     assert pulled < 0.5 * before, (before, pulled)  # measured 8.0 -> 2.6 (8.0 -> 7.98 without)
@@ -304,7 +304,7 @@ def test_td3_ablation_adds_one_change_at_a_time():
         assert cfg.agent.update == "fused" and not cfg.network.batch_norm and cfg.train.frames == 100_000
         assert cfg.network.critic_action_layer == 1
         assert cfg.buffer.n_step == 1  # the committed figure's settings; preset=td3 has 3
-        assert not cfg.network.critic_layer_norm  # and LayerNorm
+        assert not cfg.network.critic_layer_norm and cfg.agent.actor_pre_tanh_penalty == 0  # and these
         return {
             "twin": cfg.agent.critics,
             "smoothing": cfg.agent.target_noise,

@@ -8,9 +8,10 @@
 #   +schedule   + exploration annealed from 0.5 to 0.1 over the first 50k frames
 #   ddpg train -m +experiment=td3_ablation hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   ddpg plot outputs/multirun/td3_ablation/<date> group_by=+td3_step
-# Every step keeps 1-step returns and no LayerNorm in the critic (buffer.n_step=1,
-# network.critic_layer_norm=false: preset=td3's before its 3-step and LayerNorm defaults),
-# the settings the committed figure docs/results/td3_ablation was measured at.
+# Every step keeps 1-step returns, no LayerNorm in the critic and no pre-tanh penalty
+# (buffer.n_step=1, network.critic_layer_norm=false, agent.actor_pre_tanh_penalty=0:
+# preset=td3's before its 3-step, LayerNorm and penalty defaults), the settings the
+# committed figure docs/results/td3_ablation was measured at.
 defaults:
   - override /preset: td3
 
@@ -18,6 +19,8 @@ buffer:
   n_step: 1
 network:
   critic_layer_norm: false
+agent:
+  actor_pre_tanh_penalty: 0.0
 
 train:
   frames: 100000

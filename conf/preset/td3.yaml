@@ -4,8 +4,9 @@
 # Spinning Up's settings otherwise (256-256 networks, the action at the critic's input,
 # Adam 1e-3, batch 100, tau 0.005, Gaussian exploration 0.1, 10,000 random frames, action
 # repeat 1, no L2, no batch norm); 3-step returns (DrQ-v2's; docs/results/learning_td3_nolayernorm:
-# 4 tasks x 5 seeds, median final return higher on each task than with 1 step); and a
-# LayerNorm after each hidden layer of the critics (docs/results/learning).
+# 4 tasks x 5 seeds, median final return higher on each task than with 1 step); a
+# LayerNorm after each hidden layer of the critics, and a penalty on the actor's pre-tanh
+# outputs, which keeps it from saturating at +-1 (docs/results/learning).
 # Every departure from the paper, and the measurement behind it, is in the README
 # ("The td3 preset"). The fused update computes TD3's changes (tested equal to autograd).
 defaults:
@@ -27,6 +28,7 @@ agent:
   target_noise: 0.2
   target_noise_clip: 0.5
   actor_delay: 2
+  actor_pre_tanh_penalty: 0.01
 noise:
   sigma: 0.1
 env:
