@@ -250,19 +250,19 @@ def test_the_pre_tanh_penalty_pulls_a_saturated_actor_back(update):
     penalty, is checked against autograd's in the fused test above)."""
     obs = random_batch(seed=0)["obs"]
 
-    def after(*overrides: str) -> tuple[float, float, float]:  # |u| before, |u| after, the loss
+    def after(*overrides: str) -> tuple[float, float]:  # mean |u| before and after 20 updates
         agent = agent_for("preset=td3", f"agent.update={update}", "agent.actor_delay=1", *overrides)
         with torch.no_grad():
             agent.actor.net[-2].bias.fill_(8.0)
             before = agent.actor.pre_tanh(obs).abs().mean().item()
         for i in range(20):
-            _, actor_loss, _ = agent.update(random_batch(seed=i))[0].tolist()
+            agent.update(random_batch(seed=i))
         with torch.no_grad():
-            return before, agent.actor.pre_tanh(obs).abs().mean().item(), actor_loss
+            return before, agent.actor.pre_tanh(obs).abs().mean().item()
 
-    before, plain, _ = after("agent.actor_pre_tanh_penalty=0")  # preset=td3 has 0.01
+    before, plain = after("agent.actor_pre_tanh_penalty=0")  # preset=td3 has 0.01
     assert plain > 0.95 * before  # tanh'(8) = 5e-7: Q moves nothing
-    before, pulled, _ = after("agent.actor_pre_tanh_penalty=0.01")
+    before, pulled = after("agent.actor_pre_tanh_penalty=0.01")
     assert pulled < 0.5 * before, (before, pulled)  # measured 8.0 -> 2.6 (8.0 -> 7.98 without)
 
 
