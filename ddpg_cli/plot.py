@@ -396,6 +396,12 @@ def print_scores(rows: list[dict]) -> None:
     console.print(table)
 
 
+def figure_title(root: Path, keys: list[str]) -> str:
+    """The figure's title: the sweep directory's own name (`ddpg plot .` names the folder
+    it was run in, not an empty string) and the grouping keys."""
+    return f"{root.resolve().name}: grouped by {','.join(keys)}"
+
+
 def plot(cfg) -> float:
     check_choice("band", cfg.band, ("std", "minmax"))
     root = Path(cfg.dir)
@@ -408,7 +414,7 @@ def plot(cfg) -> float:
         table[run.task][group_key(run, keys)].append(run)
     randoms = random_returns(runs, out_dir / "random_returns.json", int(cfg.random_episodes))
     png = out_dir / "plot.png"
-    draw(table, png, str(cfg.band), f"{root.name}: grouped by {','.join(keys)}")
+    draw(table, png, str(cfg.band), figure_title(root, keys))
     rows = score_rows(table, randoms)
     write_scores(rows, out_dir)
     print_scores(rows)

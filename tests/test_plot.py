@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -146,3 +147,13 @@ def test_a_key_an_older_run_lacks_reads_as_the_value_it_ran_with():
     assert {r.value("agent.bootstrap_bn") for r in runs} == {"train"}
     # what the run did set still reads as set; a legacy config without the scope decayed `all`
     assert {r.value("env.action_repeat") for r in runs} == {"1", "3"}
+
+
+def test_the_figure_title_names_the_directory_even_when_given_as_dot(tmp_path, monkeypatch):
+    from ddpg_cli.plot import figure_title
+
+    sweep = tmp_path / "tau_sweep"
+    sweep.mkdir()
+    monkeypatch.chdir(sweep)
+    assert figure_title(Path("."), ["agent.tau"]) == "tau_sweep: grouped by agent.tau"
+    assert figure_title(sweep, ["variant", "noise"]) == "tau_sweep: grouped by variant,noise"
