@@ -1,0 +1,11 @@
+- preset=td3
+- env=walker_walk
+- seed=1
+- env.action_repeat=2
+- agent.updates_per_step=2
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=false
+- logger.tensorboard=false
