@@ -113,6 +113,23 @@ def _status_counts(runs: list[Run]) -> str:
     return ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
 
 
+def group_colours(table: dict[str, dict[str, list[Run]]]) -> dict[str, str]:
+    """One colour a group over every panel: the paper's for its variants, the others from
+    matplotlib's cycle in group order, skipping the colours of the paper's variants in the
+    figure, so that a group missing from one task does not shift the others' colours there."""
+    groups = _order(sorted({g for by_group in table.values() for g in by_group}))
+    taken = {PAPER_COLOURS[g] for g in groups if g in PAPER_COLOURS}
+    cycle = [c for c in (f"C{i}" for i in range(10)) if _cycle_hex(c) not in taken]
+    free = iter(cycle * (len(groups) // len(cycle) + 1))
+    return {g: PAPER_COLOURS[g] if g in PAPER_COLOURS else next(free) for g in groups}
+
+
+def _cycle_hex(name: str) -> str:
+    from matplotlib.colors import to_hex
+
+    return to_hex(name)
+
+
 def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: str) -> None:
     import matplotlib
 
@@ -131,16 +148,16 @@ def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: st
     fig, axes = plt.subplots(
         rows, cols, figsize=(5 * cols * (1.6 if below else 1), height * rows), squeeze=False
     )
+    colours = group_colours(table)
     for ax, task in zip(axes.flat, tasks, strict=False):
         for group in _order(list(table[task])):
             runs = table[task][group]
             steps, mean, low, high = curve(runs, band)
             if len(steps) == 0:
                 continue
-            colour = PAPER_COLOURS.get(group)
             label = f"{group} ({_status_counts(runs)})"
-            ax.plot(steps, mean, color=colour, label=label, lw=1.8)
-            ax.fill_between(steps, low, high, color=ax.lines[-1].get_color(), alpha=0.2, lw=0)
+            ax.plot(steps, mean, color=colours[group], label=label, lw=1.8)
+            ax.fill_between(steps, low, high, color=colours[group], alpha=0.2, lw=0)
         ax.set_title(task)
         ax.set_xlabel("environment frames")
         ax.set_ylabel("eval return")

@@ -157,3 +157,20 @@ def test_the_figure_title_names_the_directory_even_when_given_as_dot(tmp_path, m
     monkeypatch.chdir(sweep)
     assert figure_title(Path("."), ["agent.tau"]) == "tau_sweep: grouped by agent.tau"
     assert figure_title(sweep, ["variant", "noise"]) == "tau_sweep: grouped by variant,noise"
+
+
+def test_a_group_keeps_one_colour_on_every_panel():
+    from ddpg_cli.plot import PAPER_COLOURS, group_colours
+
+    # reacher_easy has no 0.0 group: 0.001 must not take 0.0's colour there
+    table = {"cheetah-run": {"0.0": [], "0.001": [], "0.01": []}, "reacher-easy": {"0.001": [], "0.01": []}}
+    colours = group_colours(table)
+    assert set(colours) == {"0.0", "0.001", "0.01"}
+    assert len(set(colours.values())) == 3
+    # the paper's variants keep the paper's colours, and no other group takes one of theirs
+    # (pixels' blue is the cycle's first colour)
+    paper = group_colours({"t": {"pixels": [], "target": [], "other": []}})
+    assert paper["pixels"] == PAPER_COLOURS["pixels"] and paper["target"] == PAPER_COLOURS["target"]
+    from matplotlib.colors import to_hex
+
+    assert to_hex(paper["other"]) not in {PAPER_COLOURS["pixels"], PAPER_COLOURS["target"]}
