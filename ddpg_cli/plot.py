@@ -11,6 +11,7 @@ R_max is 1000 for dm_control tasks (gymnasium tasks have none: raw returns only)
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from collections import defaultdict
@@ -117,17 +118,12 @@ def group_colours(table: dict[str, dict[str, list[Run]]]) -> dict[str, str]:
     """One colour a group over every panel: the paper's for its variants, the others from
     matplotlib's cycle in group order, skipping the colours of the paper's variants in the
     figure, so that a group missing from one task does not shift the others' colours there."""
-    groups = _order(sorted({g for by_group in table.values() for g in by_group}))
-    taken = {PAPER_COLOURS[g] for g in groups if g in PAPER_COLOURS}
-    cycle = [c for c in (f"C{i}" for i in range(10)) if _cycle_hex(c) not in taken]
-    free = iter(cycle * (len(groups) // len(cycle) + 1))
-    return {g: PAPER_COLOURS[g] if g in PAPER_COLOURS else next(free) for g in groups}
-
-
-def _cycle_hex(name: str) -> str:
     from matplotlib.colors import to_hex
 
-    return to_hex(name)
+    groups = _order(list({g for by_group in table.values() for g in by_group}))
+    taken = {PAPER_COLOURS[g] for g in groups if g in PAPER_COLOURS}
+    free = itertools.cycle([c for c in (f"C{i}" for i in range(10)) if to_hex(c) not in taken])
+    return {g: PAPER_COLOURS[g] if g in PAPER_COLOURS else next(free) for g in groups}
 
 
 def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: str) -> None:

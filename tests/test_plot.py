@@ -160,6 +160,8 @@ def test_the_figure_title_names_the_directory_even_when_given_as_dot(tmp_path, m
 
 
 def test_a_group_keeps_one_colour_on_every_panel():
+    from matplotlib.colors import to_hex
+
     from ddpg_cli.plot import PAPER_COLOURS, group_colours
 
     # reacher_easy has no 0.0 group: 0.001 must not take 0.0's colour there
@@ -171,6 +173,4 @@ def test_a_group_keeps_one_colour_on_every_panel():
     # (pixels' blue is the cycle's first colour)
     paper = group_colours({"t": {"pixels": [], "target": [], "other": []}})
     assert paper["pixels"] == PAPER_COLOURS["pixels"] and paper["target"] == PAPER_COLOURS["target"]
-    from matplotlib.colors import to_hex
-
     assert to_hex(paper["other"]) not in {PAPER_COLOURS["pixels"], PAPER_COLOURS["target"]}
