@@ -323,6 +323,19 @@ def draw_profiles(norm: dict[str, dict[str, list[float]]], out: Path) -> bool:
     return True
 
 
+def thin_intervals(result: dict[str, list[dict]], least: int = 3) -> list[str]:
+    """The rows of stats.md whose bootstrap rests on fewer than `least` runs (per task, or
+    per task across a group's tasks): resampling one or two runs per task gives an interval
+    that says next to nothing (docs/results/td3_penalty_size had P = 0.67 [0.67, 0.67])."""
+    thin = [f"{r['task']} / {r['group']} ({r['runs']})" for r in result["per_task"] if r["runs"] < least]
+    thin += [
+        f"{r['group']} across {r['tasks']} ({r['runs']} per task)"
+        for r in result["overall"]
+        if r["runs"] < least and r["runs"] > 0
+    ]
+    return thin
+
+
 def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
     lines = [
         "# Aggregate statistics (final evaluations; rliable, 95% stratified bootstrap "
@@ -370,6 +383,9 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
         "keeps the fewest runs any of them has (the bootstrap needs a full matrix). "
         "profile.png: the fraction of runs above each normalised score.",
     ]
+    thin = thin_intervals(result)
+    if thin:
+        lines += ["", f"Fewer than 3 runs, so no interval worth reading: {'; '.join(thin)}."]
     (out_dir / "stats.md").write_text("\n".join(lines) + "\n")
     (out_dir / "stats.json").write_text(json.dumps(result, indent=1) + "\n")
 
@@ -441,7 +457,11 @@ def plot(cfg) -> float:
         console.print(f"[yellow]note:[/] no stats.md or profile.png: {absent}")
     else:
         norm = normalised_scores(table, randoms)
-        write_statistics(statistics_rows(table, norm, pairs), out_dir)
+        result = statistics_rows(table, norm, pairs)
+        write_statistics(result, out_dir)
+        thin = thin_intervals(result)
+        if thin:
+            console.print(f"[yellow]note:[/] fewer than 3 runs behind these intervals: {'; '.join(thin)}")
         wrote.append(out_dir / "stats.md")
         if draw_profiles(norm, out_dir / "profile.png"):
             wrote.append(out_dir / "profile.png")

@@ -87,6 +87,12 @@ def test_find_runs_reads_status_and_groups(sweep):
 def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     proc = run_ddpg(["plot", str(sweep), "random_episodes=3"], tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    # target_bn has two runs (seeds 0, 1), target three (with the crashed one): only the
+    # former's intervals are flagged, on the console and in stats.md
+    out = " ".join((proc.stdout + proc.stderr).split())
+    assert "fewer than 3 runs behind these intervals: cartpole-balance / target_bn (2)" in out
+    assert "target_bn across cartpole-balance (2 per task)" in out
+    assert "/ target (" not in out
     png = sweep / "plot.png"
     assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG" and png.stat().st_size > 10_000
     randoms = json.loads((sweep / "random_returns.json").read_text())
@@ -118,6 +124,7 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     (pair,) = result["improvement"]  # the paper's pair present here: target_bn against target
     assert (pair["a"], pair["b"]) == ("target_bn", "target") and 0 <= pair["p"] <= 1
     assert "## Probability of improvement" in (sweep / "stats.md").read_text()
+    assert "no interval worth reading: cartpole-balance / target_bn (2)" in (sweep / "stats.md").read_text()
     assert (sweep / "profile.png").stat().st_size > 10_000  # rliable's performance profiles
     # a second plot reuses the cached random returns
     mtime = (sweep / "random_returns.json").stat().st_mtime
