@@ -22,6 +22,8 @@ import time
 from datetime import date
 from pathlib import Path
 
+from machine import cpu_model
+
 from ddpg_cli.runs import export_runs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -148,6 +150,8 @@ def main() -> None:
                 "wall_time_s": wall,
                 "date": date.today().isoformat(),
                 "versions": versions(),
+                # the machine that trained; a reused sweep's runs may come from several
+                "cpu": cpu_model() if args.sweep_dir is None else None,
                 "rows": rows,
             },
             indent=2,
