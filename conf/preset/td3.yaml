@@ -6,7 +6,8 @@
 # repeat 1, no L2, no batch norm); 3-step returns (DrQ-v2's; docs/results/learning_td3_nolayernorm:
 # 4 tasks x 5 seeds, median final return higher on each task than with 1 step); a
 # LayerNorm after each hidden layer of the critics, and a penalty on the actor's pre-tanh
-# outputs, which keeps it from saturating at +-1 (docs/results/learning).
+# outputs (0.001), which keeps it from saturating at +-1 (docs/results/learning;
+# 0.01 before: docs/results/learning_td3_pen0.01, docs/results/td3_penalty_size).
 # Every departure from the paper, and the measurement behind it, is in the README
 # ("The td3 preset"). The fused update computes TD3's changes (tested equal to autograd).
 defaults:
@@ -28,7 +29,7 @@ agent:
   target_noise: 0.2
   target_noise_clip: 0.5
   actor_delay: 2
-  actor_pre_tanh_penalty: 0.01
+  actor_pre_tanh_penalty: 1.0e-3
 noise:
   sigma: 0.1
 env:

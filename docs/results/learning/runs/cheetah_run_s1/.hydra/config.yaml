@@ -27,7 +27,7 @@ agent:
   target_noise: 0.2
   target_noise_clip: 0.5
   actor_delay: 2
-  actor_pre_tanh_penalty: 0.01
+  actor_pre_tanh_penalty: 0.001
   bootstrap_bn: train
 network:
   kind: mlp
