@@ -177,6 +177,10 @@ def test_the_critics_layer_norm():
         build_networks(pixels.network, (9, 84, 84), ACT)
 
 
+FLOAT64 = "<float64>"
+"""In an override list of the test below: build both agents and batches in float64."""
+
+
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -193,7 +197,15 @@ def test_the_critics_layer_norm():
                 ["agent.critics=2", "agent.target_noise=0.2", "agent.bootstrap_bn=eval"],
                 ["preset=td3", "agent.critic_weight_decay=0.01"],
                 ["preset=td3", "variant=dpg"],  # no target networks: bootstrapped from the online nets
-                ["network.critic_layer_norm=true", "network.bn_scope=all", "agent.bootstrap_bn=eval"],
+                # (in float64: batch norm everywhere amplifies float32 rounding past 2e-6 on an
+                # AVX2 CPU, 1.3e-5 in the actor's batch-norm weight after 30 updates, while the
+                # two agree to 2e-16 in float64; on the AVX-512 Xeon float32 passed)
+                [
+                    "network.critic_layer_norm=true",
+                    "network.bn_scope=all",
+                    "agent.bootstrap_bn=eval",
+                    FLOAT64,
+                ],
                 # (with network.init=orthogonal too the two differ by 6.4e-6 after 5 updates and
                 # no more after 30, against 2e-15 in float64: one float32 Adam step on a
                 # gradient near zero, orthogonal init's zero biases; not a different update)
@@ -212,16 +224,27 @@ def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys
     other one), the target-smoothing noise drawn from the same generator state in both;
     every parameter, target, batch-norm buffer and Adam moment to 2e-6, losses and TD errors
     to 3e-6, and the actor's Adam step count is the delayed one."""
+    dtype = torch.float64 if FLOAT64 in overrides else torch.float32
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(dtype)
+    try:
+        _fused_equals_autograd([o for o in overrides if o != FLOAT64], dtype, capsys)
+    finally:
+        torch.set_default_dtype(default)
+
+
+def _fused_equals_autograd(overrides, dtype, capsys):
     fused = agent_for(*overrides, "agent.update=fused")
-    assert fused.update_kind == "fused" and capsys.readouterr().err == ""
     plain = agent_for(*overrides, "agent.update=autograd")
+    assert fused.update_kind == "fused" and capsys.readouterr().err == ""
+    assert next(fused.actor.parameters()).dtype == dtype
     delay = plain.cfg.actor_delay
     for i in range(30):
-        b = random_batch(seed=i)
+        b = {k: v.to(dtype) for k, v in random_batch(seed=i).items()}
         if i % 2:
             g = torch.Generator().manual_seed(100 + i)
-            b["discount"] = 0.99 ** torch.randint(1, 4, (64,), generator=g).float()
-            b["weights"] = torch.rand(64, generator=g)
+            b["discount"] = (0.99 ** torch.randint(1, 4, (64,), generator=g)).to(dtype)
+            b["weights"] = torch.rand(64, generator=g).to(dtype)
         torch.manual_seed(1000 + i)
         got = fused.update(b)
         got = (got[0].clone(), got[1].clone())
@@ -233,7 +256,8 @@ def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys
         skip = cancelled_by_batch_norm(module)
         for key, value in module.state_dict().items():
             if key not in skip:
-                torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
+                atol = 2e-6 if dtype == torch.float32 else 1e-12
+                torch.testing.assert_close(other[key], value, atol=atol, rtol=0, msg=f"{name}.{key}")
     for opt_name, steps in (("actor_opt", 30 // delay), ("critic_opt", 30)):
         state = getattr(plain, opt_name).state_dict()
         moments = getattr(fused, opt_name).state_dict()
