@@ -331,12 +331,13 @@ def thin_intervals(result: dict[str, list[dict]], least: int = 3) -> list[str]:
     thin += [
         f"{r['group']} across {r['tasks']} ({r['runs']} per task)"
         for r in result["overall"]
-        if r["runs"] < least and r["runs"] > 0
+        if 0 < r["runs"] < least
     ]
     return thin
 
 
-def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
+def write_statistics(result: dict[str, list[dict]], out_dir: Path, thin: list[str]) -> None:
+    """stats.md and stats.json; `thin`: thin_intervals(result), named under the tables."""
     lines = [
         "# Aggregate statistics (final evaluations; rliable, 95% stratified bootstrap "
         "intervals, 2000 resamples)",
@@ -383,7 +384,6 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path) -> None:
         "keeps the fewest runs any of them has (the bootstrap needs a full matrix). "
         "profile.png: the fraction of runs above each normalised score.",
     ]
-    thin = thin_intervals(result)
     if thin:
         lines += ["", f"Fewer than 3 runs, so no interval worth reading: {'; '.join(thin)}."]
     (out_dir / "stats.md").write_text("\n".join(lines) + "\n")
@@ -458,8 +458,8 @@ def plot(cfg) -> float:
     else:
         norm = normalised_scores(table, randoms)
         result = statistics_rows(table, norm, pairs)
-        write_statistics(result, out_dir)
         thin = thin_intervals(result)
+        write_statistics(result, out_dir, thin)
         if thin:
             console.print(f"[yellow]note:[/] fewer than 3 runs behind these intervals: {'; '.join(thin)}")
         wrote.append(out_dir / "stats.md")

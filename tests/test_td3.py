@@ -222,8 +222,9 @@ def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys
     """TD3's changes through agent.update=fused (silently: nothing said) equal the autograd
     update: 30 updates on random batches (n-step discounts and prioritized weights in every
     other one), the target-smoothing noise drawn from the same generator state in both;
-    every parameter, target, batch-norm buffer and Adam moment to 2e-6, losses and TD errors
-    to 3e-6, and the actor's Adam step count is the delayed one."""
+    every parameter, target, batch-norm buffer and Adam moment to 2e-6 (1e-12 for a case run
+    in float64), losses and TD errors to 3e-6, and the actor's Adam step count is the
+    delayed one."""
     dtype = torch.float64 if FLOAT64 in overrides else torch.float32
     default = torch.get_default_dtype()
     torch.set_default_dtype(dtype)
@@ -235,9 +236,9 @@ def test_fused_update_computes_td3_as_the_autograd_update_does(overrides, capsys
 
 def _fused_equals_autograd(overrides, dtype, capsys):
     fused = agent_for(*overrides, "agent.update=fused")
-    plain = agent_for(*overrides, "agent.update=autograd")
     assert fused.update_kind == "fused" and capsys.readouterr().err == ""
     assert next(fused.actor.parameters()).dtype == dtype
+    plain = agent_for(*overrides, "agent.update=autograd")
     delay = plain.cfg.actor_delay
     for i in range(30):
         b = {k: v.to(dtype) for k, v in random_batch(seed=i).items()}
