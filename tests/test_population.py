@@ -95,6 +95,29 @@ def assert_same_state(agent: DDPG, member: DDPG, stacked: StackedUpdate, k: int)
                     torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-4, msg=f"{opt} {key} {n}")
 
 
+@pytest.mark.parametrize("overrides", [[], ["network.batch_norm=false"]])
+def test_a_stacked_update_of_one_is_the_fused_update_bit_for_bit(overrides):
+    """K=1: 12 stacked updates leave every parameter and buffer equal to a fused agent's,
+    bit for bit, and so are the stats and TD errors (the layers at offsets of the flat
+    gradient that are not 16-byte aligned are where AVX2's matrix kernel once differed)."""
+    cfg = typed(compose(overrides))
+    agents = []
+    for _ in range(2):
+        torch.manual_seed(3)
+        agents.append(DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu")))
+    fused, member = agents
+    stacked = StackedUpdate([_nets(member)], [Settings.of(cfg.agent)], torch.device("cpu"))
+    for i in range(12):
+        batch = random_batch(seed=i)
+        stats, td = fused.update(batch)
+        s, t = stacked({key: value.unsqueeze(0) for key, value in batch.items()})
+        assert torch.equal(s[0], stats) and torch.equal(t[0], td), i
+        for name, module in fused.modules().items():
+            other = member.modules()[name].state_dict()
+            for key, value in module.state_dict().items():
+                assert torch.equal(other[key], value), (i, name, key)
+
+
 def test_a_population_of_100_fits_the_stacked_update():
     """K=100 (small networks, as a GPU population would use the paper's): one update of
     all members at once, each member's equal to its own separate update."""
@@ -136,18 +159,9 @@ def test_members_must_share_what_the_update_has_one_of():
 
 
 @pytest.mark.thorough
-@pytest.mark.xfail(
-    torch.backends.cpu.get_cpu_capability() != "AVX512",
-    reason="seen bit for bit where torch runs its AVX-512 kernels (the Intel Xeon); on the "
-    "AVX2 AMD EPYC a population of one's stacked update first differs from the fused one in "
-    "the actor's batch-norm weight after 3 updates (3e-8; cause not found), the metrics at "
-    "frame 1200",
-    strict=False,
-)
 def test_a_population_of_one_is_a_plain_run_exactly(ddpg_here, tmp_path):
     """population.seeds=[3] writes RUN_DIR/seed=3/ whose metrics equal, frame for frame and
-    bit for bit, those of `ddpg train seed=3` (wall-clock columns aside). Seen to hold on
-    the AVX-512 Intel Xeon and not on the AVX2 AMD EPYC (the xfail's reason)."""
+    bit for bit, those of `ddpg train seed=3` (wall-clock columns aside)."""
     code, err = ddpg_here(["train", *POP, "seed=3", f"hydra.run.dir={tmp_path}/single"])
     assert code == 0, err
     code, err = ddpg_here(["train", *POP, "population.seeds=[3]", f"hydra.run.dir={tmp_path}/pop"])

@@ -197,6 +197,20 @@ def _bias_grad(grad: torch.Tensor) -> torch.Tensor:
     return torch.sum(grad[0], 0, dtype=f32).unsqueeze(0) if grad.shape[0] == 1 else grad.sum(1, dtype=f32)
 
 
+def _param_grads_(layer: SLayer, grad: torch.Tensor, saved: torch.Tensor) -> None:
+    """A linear layer's weight and bias gradients. At K=1 in fp32 they are written in place
+    into the gradient's row with `out=`, as FusedUpdate writes them: on AVX2 CPUs the matrix
+    kernel rounds the first column differently for an output not 16-byte aligned (a layer at
+    an odd offset of the flat gradient), so a product made elsewhere and copied in would not
+    be a plain run's, bit for bit."""
+    if grad.shape[0] == 1 and layer.w16 is None:
+        torch.mm(grad[0].t(), saved[0], out=layer.weight_grad[0])
+        torch.sum(grad[0], 0, dtype=layer.bias_grad.dtype, out=layer.bias_grad[0])
+        return
+    layer.weight_grad.copy_(_bmm(grad.transpose(1, 2), saved))
+    layer.bias_grad.copy_(_bias_grad(grad))
+
+
 def _bn(layer: SLayer, x: torch.Tensor, training: bool):
     """Batch norm of (K, B, F) as K*F channels of (B, K*F): each member's own statistics."""
     k, b, f = x.shape
@@ -257,8 +271,7 @@ def backward(plan: list[SLayer], tape: list, grad: torch.Tensor, input_cols: sli
             if layer.w16 is not None:  # saved is the bf16 input it multiplied
                 grad, weight = grad.to(BF16), layer.w16
             if param_grads:
-                layer.weight_grad.copy_(_bmm(grad.transpose(1, 2), saved))
-                layer.bias_grad.copy_(_bias_grad(grad))
+                _param_grads_(layer, grad, saved)
             if i == 0 and input_cols is None:
                 return None
             grad = _bmm(grad, weight if i > 0 else weight[:, :, input_cols])
