@@ -51,10 +51,11 @@ def test_tuned_preset_learns_cartpole_swingup(tmp_path):
 def test_td3_preset_learns_cartpole_swingup(tmp_path):
     """The regression check of preset=td3 (`make check-tuned` runs it too, about 2
     minutes): seed 0, 40k frames of cartpole_swingup (10k of them random), the best of the
-    evaluations at 30k and 40k above 400. Measured (the preset with its LayerNorm and a
-    pre-tanh penalty of 0.001): 0 / 316 / 689 / 850 at 10k-40k frames; with a penalty of
-    0.01: 0 / 177 / 559 / 753; before the LayerNorm and penalty (3-step returns):
-    0 / 330 / 607 / 744 (834 at 50k). With 1-step returns it was 0 / 132 / 180 / 310 / 472
+    evaluations at 30k and 40k above 400. Measured (the preset: its LayerNorm, a pre-tanh
+    penalty of 0.001, tau 0.01): 0 / 465 / 413 / 879 at 10k-40k frames; at tau 0.005:
+    0 / 316 / 689 / 850; with a penalty of 0.01: 0 / 177 / 559 / 753; before the LayerNorm
+    and penalty (3-step returns): 0 / 330 / 607 / 744 (834 at 50k). With 1-step returns it
+    was 0 / 132 / 180 / 310 / 472
     (seed 1: 0 / 150 / 157 / 383 / 0: an evaluation can collapse on the way up, so the check
     reads the best, not the last); the preset with the action at the critic's second layer
     (the paper's) never passed 156 in 100k frames, a cart that does not swing up."""

@@ -8,10 +8,10 @@
 #   +schedule   + exploration annealed from 0.5 to 0.1 over the first 50k frames
 #   ddpg train -m +experiment=td3_ablation hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   ddpg plot outputs/multirun/td3_ablation/<date> group_by=+td3_step
-# Every step keeps 1-step returns, no LayerNorm in the critic and no pre-tanh penalty
-# (buffer.n_step=1, network.critic_layer_norm=false, agent.actor_pre_tanh_penalty=0:
-# preset=td3's before its 3-step, LayerNorm and penalty defaults), the settings the
-# committed figure docs/results/td3_ablation was measured at.
+# Every step keeps 1-step returns, no LayerNorm in the critic, no pre-tanh penalty and tau
+# 0.005 (buffer.n_step=1, network.critic_layer_norm=false, agent.actor_pre_tanh_penalty=0,
+# agent.tau=0.005: preset=td3's before its 3-step, LayerNorm, penalty and tau 0.01
+# defaults), the settings the committed figure docs/results/td3_ablation was measured at.
 defaults:
   - override /preset: td3
 
@@ -21,6 +21,7 @@ network:
   critic_layer_norm: false
 agent:
   actor_pre_tanh_penalty: 0.0
+  tau: 5.0e-3
 
 train:
   frames: 100000

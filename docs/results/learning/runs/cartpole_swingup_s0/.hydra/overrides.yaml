@@ -1,7 +1,7 @@
 - preset=td3
-- agent.actor_pre_tanh_penalty=0.001
 - env=cartpole_swingup
 - seed=0
+- agent.tau=0.01
 - train.frames=100000
 - eval.every=10000
 - eval.episodes=10

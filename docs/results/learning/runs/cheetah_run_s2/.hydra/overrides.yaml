@@ -1,7 +1,7 @@
 - preset=td3
 - env=cheetah_run
 - seed=2
-- agent.actor_pre_tanh_penalty=0.001
+- agent.tau=0.01
 - train.frames=100000
 - eval.every=10000
 - eval.episodes=10

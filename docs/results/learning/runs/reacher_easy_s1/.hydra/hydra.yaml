@@ -1,6 +1,6 @@
 hydra:
   run:
-    dir: /tmp/s17/runs/pen0.001_reacher_easy_s1
+    dir: /tmp/q/runs/reacher_easy_s1
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${ddpg_job_dir:${hydra.job.override_dirname},${seed}}
@@ -117,13 +117,13 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.run.dir=/tmp/s17/runs/pen0.001_reacher_easy_s1
+    - hydra.run.dir=/tmp/q/runs/reacher_easy_s1
     - hydra.mode=RUN
     task:
     - preset=td3
-    - agent.actor_pre_tanh_penalty=0.001
     - env=reacher_easy
     - seed=1
+    - agent.tau=0.01
     - train.frames=100000
     - eval.every=10000
     - eval.episodes=10
@@ -133,7 +133,7 @@ hydra:
   job:
     name: train
     chdir: false
-    override_dirname: agent.actor_pre_tanh_penalty=0.001,checkpoint.every=100000,env=reacher_easy,eval.episodes=10,eval.every=10000,logger.progress=false,logger.tensorboard=false,preset=td3,train.frames=100000
+    override_dirname: agent.tau=0.01,checkpoint.every=100000,env=reacher_easy,eval.episodes=10,eval.every=10000,logger.progress=false,logger.tensorboard=false,preset=td3,train.frames=100000
     id: ???
     num: ???
     config_name: train
@@ -149,7 +149,7 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /tmp/s17
+    cwd: /tmp/tmp.2B8lZoQNZe/frozen
     config_sources:
     - path: hydra.conf
       schema: pkg
@@ -160,7 +160,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /tmp/s17/runs/pen0.001_reacher_easy_s1
+    output_dir: /tmp/q/runs/reacher_easy_s1
     choices:
       preset: td3
       variant: target_bn

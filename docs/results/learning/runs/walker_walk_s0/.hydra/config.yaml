@@ -15,7 +15,7 @@ agent:
   critic_weight_decay_scope: hidden_weights
   reward_scale: 1.0
   gamma: 0.99
-  tau: 0.005
+  tau: 0.01
   batch_size: 100
   warmup_frames: 10000
   updates_per_step: 1

@@ -1,0 +1,10 @@
+- preset=td3
+- agent.actor_pre_tanh_penalty=0.001
+- env=reacher_easy
+- seed=3
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=false
+- logger.tensorboard=false
