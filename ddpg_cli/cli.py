@@ -304,6 +304,13 @@ def main(argv: list[str] | None = None) -> None:
     from ddpg_cli.errors import UserError, report
 
     try:
+        if command in POSITIONAL:
+            more = [a for a in args if "=" not in a and not a.startswith(("-", "~")) and Path(a).is_dir()]
+            if more:
+                raise UserError(
+                    f"ddpg {command} takes one directory ({POSITIONAL[command]}=...); also given: "
+                    f"{', '.join(more)}. Gather the runs under one directory and pass that"
+                )
         if command == "train":
             from ddpg_cli.config import renamed_hint
 

@@ -137,6 +137,9 @@ def test_plot_user_errors(tmp_path):
     assert proc.returncode == 2 and "not a directory" in proc.stderr
     proc = run_ddpg(["plot", str(tmp_path)], tmp_path)
     assert proc.returncode == 2 and "no training runs" in proc.stderr
+    (tmp_path / "a.b").mkdir()
+    proc = run_ddpg(["plot", str(tmp_path), str(tmp_path / "a.b")], tmp_path)
+    assert proc.returncode == 2 and "takes one directory" in proc.stderr and "a.b" in proc.stderr, proc.stderr
 
 
 def test_a_key_an_older_run_lacks_reads_as_the_value_it_ran_with():
