@@ -201,8 +201,8 @@ def _param_grads_(layer: SLayer, grad: torch.Tensor, saved: torch.Tensor) -> Non
     """A linear layer's weight and bias gradients. At K=1 in fp32 they are written in place
     into the gradient's row with `out=`, as FusedUpdate writes them: on AVX2 CPUs the matrix
     kernel rounds the first column differently for an output not 16-byte aligned (a layer at
-    an odd offset of the flat gradient), so a product made elsewhere and copied in would not
-    be a plain run's, bit for bit."""
+    an offset of the flat gradient that is not a multiple of 4 floats), so a product made
+    elsewhere and copied in would not be a plain run's, bit for bit."""
     if grad.shape[0] == 1 and layer.w16 is None:
         torch.mm(grad[0].t(), saved[0], out=layer.weight_grad[0])
         torch.sum(grad[0], 0, dtype=layer.bias_grad.dtype, out=layer.bias_grad[0])
