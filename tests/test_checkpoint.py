@@ -36,6 +36,28 @@ def test_save_replaces_atomically(tmp_path):
     assert os.listdir(tmp_path) == ["last.pt"]
 
 
+def test_an_interrupt_just_after_the_temp_file_is_made_leaves_none(tmp_path, monkeypatch):
+    """A second Ctrl-C can land the moment the temp file exists, before its name is returned
+    to the writer (the open has happened, nothing after it has)."""
+    path = tmp_path / "last.pt"
+    checkpoint.save(path, {"step": 1})
+    real_open = os.open
+
+    def open_then_interrupt(file, flags, *args, **kwargs):
+        fd = real_open(file, flags, *args, **kwargs)
+        if str(file).endswith(".tmp"):
+            os.close(fd)
+            raise KeyboardInterrupt
+        return fd
+
+    monkeypatch.setattr(os, "open", open_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        checkpoint.save(path, {"step": 2})
+    monkeypatch.undo()
+    assert checkpoint.load(path)["step"] == 1
+    assert os.listdir(tmp_path) == ["last.pt"]
+
+
 def test_missing_file(tmp_path):
     with pytest.raises(UserError, match="checkpoint not found"):
         checkpoint.load(tmp_path / "nope.pt")
