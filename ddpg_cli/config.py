@@ -538,6 +538,8 @@ class PlotCommandConfig:
     compare: str | None = None
     """Pairs `A:B,C:D` of groups for the probability of improvement P(A > B) in stats.md;
     null: the paper's pairs among the groups present (target_bn:dpg_bn, target:dpg, ...)."""
+    title: str | None = None
+    """The figure's title, before the grouping keys; null: the name of DIR."""
 
 
 @dataclass

@@ -425,10 +425,10 @@ def print_scores(rows: list[dict]) -> None:
     console.print(table)
 
 
-def figure_title(root: Path, keys: list[str]) -> str:
-    """The figure's title: the sweep directory's own name (`ddpg plot .` names the folder
-    it was run in, not an empty string) and the grouping keys."""
-    return f"{root.resolve().name}: grouped by {','.join(keys)}"
+def figure_title(root: Path, keys: list[str], title: str | None = None) -> str:
+    """The figure's title: `title`, or else the sweep directory's own name (`ddpg plot .`
+    names the folder it was run in, not an empty string), and the grouping keys."""
+    return f"{title or root.resolve().name}: grouped by {','.join(keys)}"
 
 
 def plot(cfg) -> float:
@@ -443,7 +443,7 @@ def plot(cfg) -> float:
         table[run.task][group_key(run, keys)].append(run)
     randoms = random_returns(runs, out_dir / "random_returns.json", int(cfg.random_episodes))
     png = out_dir / "plot.png"
-    draw(table, png, str(cfg.band), figure_title(root, keys))
+    draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title))
     rows = score_rows(table, randoms)
     write_scores(rows, out_dir)
     print_scores(rows)

@@ -167,6 +167,9 @@ def test_the_figure_title_names_the_directory_even_when_given_as_dot(tmp_path, m
     monkeypatch.chdir(sweep)
     assert figure_title(Path("."), ["agent.tau"]) == "tau_sweep: grouped by agent.tau"
     assert figure_title(sweep, ["variant", "noise"]) == "tau_sweep: grouped by variant,noise"
+    assert figure_title(sweep, ["agent.tau"], "tau 0.01 against 0.005") == (
+        "tau 0.01 against 0.005: grouped by agent.tau"
+    )
 
 
 def test_a_group_keeps_one_colour_on_every_panel():
