@@ -279,6 +279,24 @@ def _complete(args: list[str]) -> None:
     run_command("train", ["-sc", *args])
 
 
+# Hydra's flags that take the next argument as their value (`--cfg job`, `-cn train`)
+VALUE_FLAGS = frozenset(
+    ("--cfg", "-c", "--package", "-p", "--config-path", "-cp", "--config-name", "-cn")
+    + ("--config-dir", "-cd", "--info", "-i", "--experimental-rerun")
+)
+
+
+def more_directories(args: list[str]) -> list[str]:
+    """The bare arguments after the first that name existing directories (`ddpg plot A B`),
+    leaving out the values of Hydra's flags (`--cfg job` with a ./job folder present)."""
+    more, after_flag = [], False
+    for a in args:
+        if not after_flag and "=" not in a and not a.startswith(("-", "~")) and Path(a).is_dir():
+            more.append(a)
+        after_flag = a in VALUE_FLAGS
+    return more
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help", "help"):
@@ -305,7 +323,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         if command in POSITIONAL:
-            more = [a for a in args if "=" not in a and not a.startswith(("-", "~")) and Path(a).is_dir()]
+            more = more_directories(args)
             if more:
                 raise UserError(
                     f"ddpg {command} takes one directory ({POSITIONAL[command]}=...); also given: "

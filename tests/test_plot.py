@@ -142,6 +142,19 @@ def test_plot_user_errors(tmp_path):
     assert proc.returncode == 2 and "takes one directory" in proc.stderr and "a.b" in proc.stderr, proc.stderr
 
 
+def test_only_a_bare_second_directory_counts_as_one(tmp_path, monkeypatch):
+    """`ddpg plot A B` is refused; a flag's value that happens to name a folder is not."""
+    from ddpg_cli.cli import more_directories
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("a", "b", "job"):
+        (tmp_path / name).mkdir()
+    assert more_directories(["dir=a", "b", "group_by=agent.tau"]) == ["b"]
+    assert more_directories(["dir=a", "--cfg", "job"]) == []
+    assert more_directories(["dir=a", "--cfg", "job", "b"]) == ["b"]
+    assert more_directories(["dir=a", "missing", "~b"]) == []
+
+
 def test_a_key_an_older_run_lacks_reads_as_the_value_it_ran_with():
     """Runs written before network.bn_scope / bn_output / agent.bootstrap_bn existed group with the runs
     that set them to their defaults (what the older code did), not as 'None'."""
