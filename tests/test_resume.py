@@ -78,6 +78,7 @@ def test_kill_9_at_random_points_then_resume_gives_the_same_curve(reference, tmp
     assert "resumed" in proc.stderr and "frames logged after it are redone" in proc.stderr
     assert curve(run_dir) == curve(reference)
     assert sorted((ckpts).glob("buffer-*.npz")) == [ckpts / f"buffer-{STEPS}.npz"]
+    assert not any(ckpts.glob(".*.tmp"))  # the killed write's partial file is gone
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
