@@ -1,0 +1,9 @@
+- preset=td3
+- env=ball_in_cup_catch
+- seed=2
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=false
+- logger.tensorboard=false
