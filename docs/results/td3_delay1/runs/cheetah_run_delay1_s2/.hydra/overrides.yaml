@@ -1,0 +1,10 @@
+- preset=td3
+- env=cheetah_run
+- seed=2
+- agent.actor_delay=1
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=false
+- logger.tensorboard=false
