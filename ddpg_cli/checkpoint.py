@@ -69,13 +69,27 @@ def digest(obj: Any) -> str:
     return h.hexdigest()
 
 
+def _temp_path(path: Path) -> Path:
+    """Where `_atomic_write` writes `path` first: a hidden name beside it, unique per write."""
+    return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+
+
+def remove_partial_writes(directory: Path) -> int:
+    """Remove the temp files of writes that never finished in `directory` (a killed process
+    leaves them); only for a directory no other process is writing. Returns how many."""
+    partial = sorted(Path(directory).glob(".*.tmp"))
+    for tmp in partial:
+        tmp.unlink(missing_ok=True)
+    return len(partial)
+
+
 def _atomic_write(path: Path, write) -> None:
     """`write(file)` into a temp file beside `path`, fsync, then rename over `path`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     # Named before it is made, so that an interrupt landing just after the open (a second
     # Ctrl-C while the first one's checkpoint is written) still finds the file to remove.
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    tmp = _temp_path(path)
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         with os.fdopen(fd, "wb") as f:

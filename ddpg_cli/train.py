@@ -342,12 +342,9 @@ class Trainer:
             if "buffer_file" in data
             else "; no replay buffer was saved (checkpoint.buffer=false): it starts empty"
         )
-        # Under the run's lock any temp file here is a write that a killed process left.
-        partial = sorted(self.ckpt_dir.glob(".*.tmp"))
-        for path in partial:
-            path.unlink(missing_ok=True)
+        partial = checkpoint.remove_partial_writes(self.ckpt_dir)  # under the run's lock
         if partial:
-            note += f"; removed {len(partial)} partial checkpoint file(s) an interrupted write left"
+            note += f"; removed {partial} partial checkpoint file(s) an interrupted write left"
         console.print(
             f"resumed {self.run_dir} at frame {self.frame:,} from last.pt; "
             f"{self.redone:,} frames logged after it are redone{note}"
