@@ -60,6 +60,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
         for name, on in (
             ("network.trunk_dim>0", network.trunk_dim > 0),
             ("network.critic_layer_norm", network.critic_layer_norm),
+            ("network.obs_norm", network.obs_norm),
             ("agent.actor_pre_tanh_penalty>0", agent.actor_pre_tanh_penalty > 0),
             ("agent.critics>1", agent.critics > 1),
             ("agent.target_noise>0", agent.target_noise > 0),
@@ -288,6 +289,10 @@ class NetworkConfig:
     critic_layer_norm: bool = False
     """mlp only: LayerNorm after each of the critic's hidden linear layers, before its ReLU
     (after batch norm where both are on)."""
+    obs_norm: bool = False
+    """Flat states only: the networks see each state normalised by the running mean and
+    variance of the states the agent was given in training (SimBa's RSNorm;
+    agent/obs_norm.py), kept in checkpoints."""
     init: Init = Init.fan_in
     """`fan_in`: the paper's U[-1/sqrt(f), 1/sqrt(f)] with final layers U[-final_init,
     final_init]; `orthogonal`: every linear weight orthogonal (gain 1), biases 0 (DrQ-v2's;

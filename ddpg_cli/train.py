@@ -407,6 +407,7 @@ class Trainer:
     def begin_episode(self) -> np.ndarray:
         obs, _ = self.env.reset()
         self.noise.reset()
+        self.agent.observe(obs)
         return obs
 
     def step(self, obs: np.ndarray, total: int) -> tuple[np.ndarray, bool, int]:
@@ -423,6 +424,7 @@ class Trainer:
     def advance(self, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, bool, int]:
         """Step the env with `action` and store the transition; count frames and return."""
         next_obs, reward, terminated, truncated, info = self.env.step(action)
+        self.agent.observe(next_obs)
         done = terminated or truncated
         self.buffer.add(obs, action, reward, next_obs, terminated, done)
         frames = info.get("frames", 1)

@@ -34,7 +34,9 @@ import torch
 from torch import nn
 
 from ddpg_cli.agent.networks import build_networks
+from ddpg_cli.agent.obs_norm import RunningNorm
 from ddpg_cli.agent.update import STATS, AutogradUpdate, Nets, Settings, Updater, precision_of, update_kind
+from ddpg_cli.errors import UserError
 
 __all__ = ["DDPG", "STATS", "build_agent"]
 
@@ -59,6 +61,11 @@ class DDPG:
         self.device = device
         self.act_dim = act_dim
         self.update_kind = update_kind(agent_cfg, net_cfg)
+        self.obs_norm: RunningNorm | None = None
+        if net_cfg.obs_norm:
+            if len(obs_shape) != 1:
+                raise UserError("network.obs_norm is for flat state observations, not pixels")
+            self.obs_norm = RunningNorm(int(obs_shape[0]), device=device)
         actor, critic = build_networks(net_cfg, obs_shape, act_dim, critics=int(agent_cfg.critics))
         self.actor = actor.to(device)
         self.critic = critic.to(device)
@@ -95,13 +102,19 @@ class DDPG:
         x = torch.as_tensor(obs, device=self.device).unsqueeze(0)
         return self.updater.act(self._prep(x)).squeeze(0).cpu().numpy()
 
+    def observe(self, obs: np.ndarray) -> None:
+        """A state the agent met in training: network.obs_norm counts it (else nothing)."""
+        if self.obs_norm is not None:
+            self.obs_norm.observe(obs)
+
     def _prep(self, obs: torch.Tensor) -> torch.Tensor:
-        """Observations as the networks take them (uint8 pixels scaled to [0, 1])."""
+        """Observations as the networks take them (uint8 pixels scaled to [0, 1]; states
+        normalised where network.obs_norm says)."""
         if obs.dtype == torch.uint8:  # frames: NHWC in memory, as the conv encoder takes them
             if obs.dim() == 4:
                 obs = obs.contiguous(memory_format=torch.channels_last)
             return obs.float().div_(255.0)
-        return obs
+        return obs if self.obs_norm is None else self.obs_norm(obs)
 
     # ---- learning -----------------------------------------------------------------------
     def update(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
@@ -126,9 +139,13 @@ class DDPG:
         state["actor_opt"] = self.actor_opt.state_dict()
         state["critic_opt"] = self.critic_opt.state_dict()
         state["updates"] = int(self.updater.updates)  # where actor_delay stands
+        if self.obs_norm is not None:
+            state["obs_norm"] = {k: v.clone() for k, v in self.obs_norm.state_dict().items()}
         return state
 
     def load_state_dict(self, state: dict, actor_only: bool = False) -> None:
+        if self.obs_norm is not None:  # acting needs it too
+            self.obs_norm.load_state_dict(state["obs_norm"])
         if actor_only:
             self.actor.load_state_dict(state["actor"])
         else:
