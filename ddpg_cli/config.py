@@ -91,6 +91,7 @@ class Update(StrEnum):
 class NetworkKind(StrEnum):
     mlp = "mlp"
     conv = "conv"
+    simba = "simba"
 
 
 class NoiseKind(StrEnum):
@@ -289,6 +290,16 @@ class NetworkConfig:
     critic_layer_norm: bool = False
     """mlp only: LayerNorm after each of the critic's hidden linear layers, before its ReLU
     (after batch norm where both are on)."""
+    width: int = 512
+    """simba only: the critic's width (its residual blocks' input and output)."""
+    blocks: int = 2
+    """simba only: the critic's residual blocks."""
+    actor_width: int = 128
+    """simba only: the actor's width."""
+    actor_blocks: int = 1
+    """simba only: the actor's residual blocks."""
+    expansion: int = 4
+    """simba only: a residual block's inner width, as a multiple of its width."""
     obs_norm: bool = False
     """Flat states only: the networks see each state normalised by the running mean and
     variance of the states the agent was given in training (SimBa's RSNorm;
@@ -303,7 +314,9 @@ class NetworkConfig:
         check_choice("network.critic_action_layer", str(self.critic_action_layer), ("1", "2"))
         check_range("network.bn_momentum", self.bn_momentum, low=0, high=1, low_open=True)
         check_range("network.bn_eps", self.bn_eps, low=0, low_open=True)
-        if len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1:
+        for key in ("width", "blocks", "actor_width", "actor_blocks", "expansion"):
+            check_range(f"network.{key}", getattr(self, key), low=1)
+        if self.kind != NetworkKind.simba and (len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1):
             raise UserError(
                 "network.hidden_sizes needs at least two positive sizes "
                 f"(the action enters the critic's 2nd layer), got {list(self.hidden_sizes)}"

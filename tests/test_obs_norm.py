@@ -113,3 +113,44 @@ def test_obs_norm_is_refused_for_pixels_and_populations():
         build_agent(cfg, (9, 64, 64), 1, torch.device("cpu"))
     with pytest.raises(UserError, match="not network.obs_norm"):
         check_population(typed(compose(["network.obs_norm=true"])))
+
+
+SIMBA = [
+    "network=simba",
+    "network.width=32",
+    "network.blocks=2",
+    "network.actor_width=16",
+    "agent.update=autograd",
+]
+
+
+def test_simba_networks_have_the_papers_shape_and_train(tmp_path):
+    from ddpg_cli.agent.networks import ResidualBlock, SimbaActor, SimbaCritic, build_networks
+
+    cfg = typed(compose([*SIMBA, "preset=td3"]))
+    actor, critic = build_networks(cfg.network, (5,), 2, critics=2)
+    assert isinstance(actor, SimbaActor) and all(isinstance(h, SimbaCritic) for h in critic.heads)
+    blocks = [m for m in critic.heads[0].modules() if isinstance(m, ResidualBlock)]
+    assert len(blocks) == 2 and blocks[0].mlp[1].out_features == 4 * 32
+    assert sum(isinstance(m, ResidualBlock) for m in actor.modules()) == 1
+    block = blocks[0]
+    x = torch.randn(7, 32)
+    assert torch.allclose(block(x), x + block.mlp(x))  # the skip connection
+    obs, act = torch.randn(7, 5), torch.rand(7, 2) * 2 - 1
+    assert critic(obs, act).shape == (2, 7)
+    assert torch.allclose(actor(obs), torch.tanh(actor.pre_tanh(obs)))
+    trainer = Trainer(
+        compose([*RUN, *SIMBA, "preset=td3", "agent.warmup_frames=100", "train.frames=300"]), tmp_path
+    )
+    trainer.run()
+    assert trainer.agent.obs_norm is not None  # network=simba normalises its inputs
+    assert (tmp_path / "checkpoints" / "last.pt").is_file()
+
+
+def test_simba_is_refused_where_it_cannot_run():
+    from ddpg_cli.agent.ddpg import build_agent
+
+    with pytest.raises(UserError, match="agent.update=fused is written for MLP networks"):
+        build_agent(typed(compose(["network=simba", "agent.update=fused"])), (5,), 2, torch.device("cpu"))
+    with pytest.raises(UserError, match="network.kind=simba has no batch norm"):
+        build_agent(typed(compose([*SIMBA, "network.batch_norm=true"])), (5,), 2, torch.device("cpu"))

@@ -221,6 +221,75 @@ class ConvCritic(nn.Module):
         return self.head(torch.cat([self.encoder(obs), action], dim=-1)).squeeze(-1)
 
 
+class ResidualBlock(nn.Module):
+    """SimBa's block: x + W2 relu(W1 LayerNorm(x)), the inner width `expansion` x wider."""
+
+    def __init__(self, width: int, expansion: int) -> None:
+        super().__init__()
+        inner = nn.Linear(width, width * expansion)
+        nn.init.kaiming_normal_(inner.weight, nonlinearity="relu")
+        nn.init.zeros_(inner.bias)
+        out = nn.Linear(width * expansion, width)
+        nn.init.kaiming_normal_(out.weight, nonlinearity="linear")
+        nn.init.zeros_(out.bias)
+        self.mlp = nn.Sequential(nn.LayerNorm(width), inner, nn.ReLU(), out)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.mlp(x)
+
+
+def simba_body(n_in: int, width: int, blocks: int, expansion: int, n_out: int) -> nn.Sequential:
+    """SimBa (Lee et al. 2024): a linear embedding, residual blocks, a final LayerNorm, the
+    output layer; embedding and output orthogonal (gain 1), biases 0."""
+    embed, head = nn.Linear(n_in, width), nn.Linear(width, n_out)
+    for layer in (embed, head):
+        nn.init.orthogonal_(layer.weight)
+        nn.init.zeros_(layer.bias)
+    return nn.Sequential(
+        embed, *(ResidualBlock(width, expansion) for _ in range(blocks)), nn.LayerNorm(width), head
+    )
+
+
+class SimbaActor(nn.Module):
+    """network.kind=simba's actor: the SimBa body, then tanh."""
+
+    def __init__(self, obs_dim: int, act_dim: int, net_cfg: NetworkConfig) -> None:
+        super().__init__()
+        body = simba_body(obs_dim, net_cfg.actor_width, net_cfg.actor_blocks, net_cfg.expansion, act_dim)
+        self.net = nn.Sequential(*body, nn.Tanh())
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before its tanh (agent.actor_pre_tanh_penalty)."""
+        return self.net[:-1](obs)
+
+
+class SimbaCritic(nn.Module):
+    """network.kind=simba's critic: the SimBa body over the state and action together."""
+
+    def __init__(self, obs_dim: int, act_dim: int, net_cfg: NetworkConfig) -> None:
+        super().__init__()
+        self.net = simba_body(obs_dim + act_dim, net_cfg.width, net_cfg.blocks, net_cfg.expansion, 1)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([obs, action], dim=-1)).squeeze(-1)
+
+
+def simba_networks(
+    net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int, critics: int
+) -> tuple[nn.Module, nn.Module]:
+    """build_networks' SimBa networks (flat states; no batch norm: they have LayerNorms)."""
+    if len(obs_shape) != 1:
+        raise UserError(f"network.kind=simba needs flat state observations, got shape {obs_shape}")
+    if net_cfg.batch_norm:
+        raise UserError("network.kind=simba has no batch norm; set network.batch_norm=false")
+    obs_dim = int(obs_shape[0])
+    heads = [SimbaCritic(obs_dim, act_dim, net_cfg) for _ in range(critics)]
+    return SimbaActor(obs_dim, act_dim, net_cfg), heads[0] if critics == 1 else Critics(list(heads))
+
+
 DECAY_SCOPES = tuple(DecayScope)
 """Which critic parameters `agent.critic_weight_decay` shrinks (see `decayed`)."""
 
@@ -305,6 +374,8 @@ def build_networks(
     critic_bn = (bn and scope in ("all", "critic"), bn and scope in ("all", "critic", "input"))
     if net_cfg.kind == "conv":
         return conv_networks(net_cfg, obs_shape, act_dim, critics, actor_bn[0], critic_bn[0])
+    if net_cfg.kind == "simba":
+        return simba_networks(net_cfg, obs_shape, act_dim, critics)
     if net_cfg.kind != "mlp":
         raise ValueError(f"unknown network.kind '{net_cfg.kind}'")
     if len(obs_shape) != 1:
