@@ -22,16 +22,20 @@ def _train(cfg) -> float:
     from hydra.core.hydra_config import HydraConfig
     from hydra.types import RunMode
 
+    from ddpg_cli.population import is_population, train_population
     from ddpg_cli.runs import resume_config
     from ddpg_cli.train import train
 
+    def launch(cfg, run_dir: Path, resume: bool = False) -> float:
+        return (train_population if is_population(cfg) else train)(cfg, run_dir, resume)
+
     if cfg.resume:
         cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
-        return train(cfg, Path(cfg.resume), resume=True)
+        return launch(cfg, Path(cfg.resume), resume=True)
     hydra_cfg = HydraConfig.get()
     if cfg.logger.wandb and cfg.logger.wandb_group is None and hydra_cfg.mode == RunMode.MULTIRUN:
         cfg.logger.wandb_group = str(hydra_cfg.sweep.dir)  # a -m sweep is one W&B group
-    return train(cfg, _run_dir())
+    return launch(cfg, _run_dir())
 
 
 def resume_args(args: list[str]) -> list[str]:

@@ -32,6 +32,7 @@ from ddpg_cli.config import POPULATION_VARIED, PopulationConfig, TrainConfig, to
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, progress_bar, summary_table
 from ddpg_cli.runs import RunLock, record_frames, write_status
+from ddpg_cli.train import StopRequest, Trainer, lockstep, validated
 
 
 class _NoBar:
@@ -116,8 +117,6 @@ class Population:
     """K Trainers in lockstep, one stacked update (see the module docstring)."""
 
     def __init__(self, cfg: TrainConfig, run_dir: Path) -> None:
-        from ddpg_cli.train import Trainer
-
         check_population(cfg)
         self.cfg, self.run_dir = cfg, Path(run_dir)
         self.members = []
@@ -171,12 +170,10 @@ class Population:
             if t.buffer.prioritized:
                 t.buffer.update_priorities(b["idx"], td_error[k].abs())
 
-    # ---- the loop -----------------------------------------------------------------------
+    # ---- the loop: train.lockstep, the one a single run uses --------------------------
     def run(self, resume: bool = False) -> list[float]:
         """Train every member to train.frames; each evaluates and checkpoints on its own
         schedule (the same frames for all: they step in lockstep)."""
-        from ddpg_cli.train import Every, Pending, StopRequest, Until
-
         cfg = self.cfg
         self.stop = stop = StopRequest()
         for t in self.members:
@@ -187,19 +184,14 @@ class Population:
             raise UserError(
                 f"the members' checkpoints are at different frames {sorted(frames)}; resume each alone"
             )
-        self.until = until = Until(int(cfg.train.frames))
-        self.evaluation = Every(int(cfg.eval.every))
-        self.periodic = [Pending(Every(int(cfg.checkpoint.every))) for _ in self.members]
-        self.observations: list = [None] * len(self.members)
         self.start, self.start_frame = time.perf_counter(), self.members[0].frame
-        first = self.members[0]
+        total = int(cfg.train.frames)
         try:
-            with stop, progress_bar(until.total, cfg.logger.progress) as self.bar:
+            with stop, progress_bar(total, cfg.logger.progress) as self.bar:
                 self.task = self.bar.add_task(
-                    "train", total=until.total, completed=first.frame, sps=0.0, ep_return="-", eval_return="-"
+                    "train", total=total, completed=self.start_frame, sps=0.0, ep_return="-", eval_return="-"
                 )
-                while until(first.frame) and not stop.signum:
-                    self.step()
+                lockstep(self, cfg, stop)
         finally:
             for t in self.members:
                 t.metrics.close()
@@ -208,33 +200,10 @@ class Population:
         self.print_summary(time.perf_counter() - self.start, self.start_frame, stop)
         return [t.best_eval if cfg.train.objective == "best" else t.last_eval for t in self.members]
 
-    def step(self) -> None:
-        """One agent step of every member, the update, then each one's episode end,
-        evaluation and checkpoint as its schedule says."""
+    def show_progress(self, frames: int, final: bool) -> None:
         first = self.members[0]
-        for k, t in enumerate(self.members):
-            if self.observations[k] is None:
-                self.observations[k] = t.begin_episode()
-        prev = first.frame
-        actions = self.act(self.observations)
-        steps = [t.advance(o, a) for t, o, a in zip(self.members, self.observations, actions, strict=True)]
-        if first.frame >= first.can_update_after:
-            for _ in range(first.updates_per_step):
-                self.update_all(first.frame / self.until.total)
-        final = not self.until(first.frame)
-        for k, (t, (next_obs, done, _)) in enumerate(zip(self.members, steps, strict=True)):
-            self.observations[k] = None if done else next_obs
-            if done:
-                t.end_episode()
-            if self.evaluation(prev, t.frame) or final:
-                t.evaluate_and_log()
-            if self.periodic[k].due(prev, t.frame, done) or final or self.stop.signum:
-                t.save_last(mid_episode=not done)
-        if first.frame % 256 < steps[0][2] or final:
-            self.show_progress()
-
-    def show_progress(self) -> None:
-        first = self.members[0]
+        if not (first.frame % 256 < frames or final):
+            return
         evals = [t.last_eval for t in self.members]
         elapsed = max(time.perf_counter() - self.start, 1e-9)
         self.bar.update(
@@ -267,6 +236,7 @@ class Population:
 def train_population(cfg: TrainConfig, run_dir: Path, resume: bool = False) -> float:
     """Train a population in run_dir; returns the members' mean final (or best) eval."""
     run_dir = Path(run_dir)
+    cfg = validated(cfg, run_dir)
     with contextlib.ExitStack() as locks:
         locks.enter_context(RunLock(run_dir))
         write_status(

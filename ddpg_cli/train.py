@@ -7,8 +7,9 @@
         every eval.every frames: deterministic episodes on a separate env -> metrics, best.pt
         every checkpoint.every frames (at the next episode end): last.pt
 
-`Trainer.run` is that loop; `Every`, `Until` and `Pending` are its schedules. Steps count
-environment frames: with action repeat k one agent step is k frames.
+`lockstep` is that loop, for one run and for a population's members together; `Every`,
+`Until` and `Pending` are its schedules. Steps count environment frames: with action
+repeat k one agent step is k frames.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import socket
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -358,36 +359,35 @@ class Trainer:
         stop cleanly (checkpoint first) on SIGINT / SIGTERM / SIGUSR1."""
         cfg = self.cfg
         self.start(resume, StopRequest())
-        until = Until(int(cfg.train.frames))
-        evaluation = Every(int(cfg.eval.every))
-        periodic = Pending(Every(int(cfg.checkpoint.every)))
-        obs = None  # reset at the top of the loop: a checkpoint at an episode end comes first
         try:
-            with self.stop, progress_bar(until.total, cfg.logger.progress) as self.bar:
+            with self.stop, progress_bar(int(cfg.train.frames), cfg.logger.progress) as self.bar:
                 self.bar_task = self.bar.add_task(
-                    "train", total=until.total, completed=self.frame, sps=0.0, ep_return="-", eval_return="-"
+                    "train",
+                    total=int(cfg.train.frames),
+                    completed=self.frame,
+                    sps=0.0,
+                    ep_return="-",
+                    eval_return="-",
                 )
-                while until(self.frame):
-                    if obs is None:
-                        obs = self.begin_episode()
-                    prev = self.frame
-                    obs, done, frames = self.step(obs, until.total)
-                    final = not until(self.frame)
-                    if done:
-                        self.end_episode()
-                        obs = None
-                    if evaluation(prev, self.frame) or final:
-                        self.evaluate_and_log()
-                    if periodic.due(prev, self.frame, done) or final or self.stop.signum:
-                        self.save_last(mid_episode=not done)
-                    self.show_progress(frames, final)
-                    if self.stop.signum:
-                        break
+                lockstep(self, cfg, self.stop)
         finally:
             self.metrics.close()
         self.interrupted = self.stop.name
         self.print_summary()
         return self.best_eval if cfg.train.objective == "best" else self.last_eval
+
+    # ---- what the loop (`lockstep`) asks of what it steps: here one run, itself ----------
+    @property
+    def members(self) -> list[Trainer]:
+        return [self]
+
+    def act(self, observations: list[np.ndarray]) -> list[np.ndarray]:
+        return [self.select_action(observations[0])]
+
+    def update_all(self, progress: float) -> None:
+        ep = self.episode_now
+        ep.stats_sum += self.update(progress)
+        ep.updates += 1
 
     def start(self, resume: bool, stop: StopRequest) -> None:
         """What comes before the first step: the checkpoint (resume), the metrics sinks."""
@@ -409,17 +409,6 @@ class Trainer:
         self.noise.reset()
         self.agent.observe(obs)
         return obs
-
-    def step(self, obs: np.ndarray, total: int) -> tuple[np.ndarray, bool, int]:
-        """One agent step: act, step the env (action repeat: several frames), store the
-        transition, and update as agent.updates_per_step says once warm-up is over."""
-        next_obs, done, frames = self.advance(obs, self.select_action(obs))
-        if self.frame >= self.can_update_after:
-            ep = self.episode_now
-            for _ in range(self.updates_per_step):
-                ep.stats_sum += self.update(self.frame / total)
-                ep.updates += 1
-        return next_obs, done, frames
 
     def advance(self, obs: np.ndarray, action: np.ndarray) -> tuple[np.ndarray, bool, int]:
         """Step the env with `action` and store the transition; count frames and return."""
@@ -505,20 +494,74 @@ class Trainer:
             )
 
 
-def train(cfg, run_dir: Path, resume: bool = False) -> float:
-    """Train as `cfg` says inside `run_dir` (continuing it with `resume`); returns the final
-    (or best: train.objective) eval return. A run directory another process is writing is
-    refused before anything in it is touched."""
-    from ddpg_cli.population import is_population, train_population
+class Stepped(Protocol):
+    """What `lockstep` steps: one Trainer (itself its only member), or a population's members
+    with their acting batched and one stacked update (population.py)."""
 
+    @property
+    def members(self) -> list[Trainer]: ...
+
+    def act(self, observations: list[np.ndarray]) -> list[np.ndarray]:
+        """Each member's behaviour action for its observation."""
+        ...
+
+    def update_all(self, progress: float) -> None:
+        """One update of every member (its stats into its episode's sums)."""
+        ...
+
+    def show_progress(self, frames: int, final: bool) -> None: ...
+
+
+def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
+    """The training loop, the only one: every member acts, steps its env and stores the
+    transition; then the update(s) once warm-up is over; then each member's episode end,
+    evaluation and checkpoint as its schedule says (the same frames for all). Until
+    train.frames frames, or a stop signal (after its checkpoint)."""
+    members = stepped.members
+    first = members[0]
+    until = Until(int(cfg.train.frames))
+    evaluation = Every(int(cfg.eval.every))
+    periodic = [Pending(Every(int(cfg.checkpoint.every))) for _ in members]
+    # reset at the top of the loop: a checkpoint at an episode end comes first
+    observations: list[np.ndarray | None] = [None] * len(members)
+    while until(first.frame):
+        current = [t.begin_episode() if o is None else o for t, o in zip(members, observations, strict=True)]
+        prev = first.frame
+        actions = stepped.act(current)
+        steps = [t.advance(o, a) for t, o, a in zip(members, current, actions, strict=True)]
+        if first.frame >= first.can_update_after:
+            for _ in range(first.updates_per_step):
+                stepped.update_all(first.frame / until.total)
+        final = not until(first.frame)
+        for k, (t, (next_obs, done, _)) in enumerate(zip(members, steps, strict=True)):
+            observations[k] = None if done else next_obs
+            if done:
+                t.end_episode()
+            if evaluation(prev, t.frame) or final:
+                t.evaluate_and_log()
+            if periodic[k].due(prev, t.frame, done) or final or stop.signum:
+                t.save_last(mid_episode=not done)
+        stepped.show_progress(steps[0][2], final)
+        if stop.signum:
+            break
+
+
+def validated(cfg, run_dir: Path) -> TrainConfig:
+    """The typed, checked config; a bad one is written to the run dir's status (as a failed
+    start is) and raised."""
     try:
-        cfg = validate_train(cfg)
-    except BaseException as err:  # a bad config: the run dir says so, as a failed start does
+        return validate_train(cfg)
+    except BaseException as err:
         with RunLock(run_dir):
             write_status(run_dir, "failed", error=f"{type(err).__name__}: {err}".splitlines()[0])
         raise
-    if is_population(cfg):
-        return train_population(cfg, run_dir, resume)
+
+
+def train(cfg, run_dir: Path, resume: bool = False) -> float:
+    """Train one run as `cfg` says inside `run_dir` (continuing it with `resume`); returns
+    the final (or best: train.objective) eval return. A run directory another process is
+    writing is refused before anything in it is touched. (A population: population.py.)"""
+    cfg = validated(cfg, run_dir)
     with RunLock(run_dir):
         return _train_locked(cfg, run_dir, resume)
 
