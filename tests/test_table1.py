@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import shutil
 from collections import defaultdict
@@ -29,18 +30,24 @@ def evals(run_dir) -> list[float]:
 def written(tmp_path_factory):
     out = tmp_path_factory.mktemp("table1")
     shutil.copy(SMALL / "random_returns.json", out)  # no random policy is run again
-    runs = find_runs(SMALL / "runs")
+    runs = list(small_runs())
     table: dict = defaultdict(lambda: defaultdict(list))
     for run in runs:
         table[run.task][group_key(run, ["variant"])].append(run)
     randoms = random_returns(runs, out / "random_returns.json", 10)
-    table1.write(table, randoms, out, reps=200)  # the CLI's 2000 take a minute here
+    table1.write(table, randoms, out, reps=50)  # the CLI's 2000 take minutes; these checks need no more
     return out, json.loads((out / "table1.json").read_text())
+
+
+@functools.cache
+def small_runs() -> tuple:
+    """The committed runs, read once (each reads its own stored config)."""
+    return tuple(find_runs(SMALL / "runs"))
 
 
 def cartpole(variant: str) -> list:
     """The run directories of a variant on cartpole_balance, read from their own configs."""
-    runs = find_runs(SMALL / "runs")
+    runs = small_runs()
     return sorted(r.path for r in runs if r.task == "cartpole-balance" and r.value("variant") == variant)
 
 
