@@ -74,6 +74,11 @@ MUTANTS = {
         "            rules.polyak_(self.target_flat, self.flat, self.tau)",
         "            rules.polyak_(self.target_flat, self.flat, 1.0 - self.tau)",
     ),
+    "the Huber loss's slope not clipped (agent.huber)": (
+        RULES,
+        "return diff if huber <= 0 else diff.clamp(-huber, huber)",
+        "return diff",
+    ),
     "actor follows the last critic, not the first": (
         FUSED,
         "        head = self.critics[0]\n        q_pi",

@@ -62,6 +62,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("network.critic_layer_norm", network.critic_layer_norm),
             ("network.obs_norm", network.obs_norm),
             ("agent.actor_pre_tanh_penalty>0", agent.actor_pre_tanh_penalty > 0),
+            ("agent.huber>0", agent.huber > 0),
             ("agent.critics>1", agent.critics > 1),
             ("agent.target_noise>0", agent.target_noise > 0),
             ("agent.actor_delay>1", agent.actor_delay > 1),
@@ -223,6 +224,11 @@ class AgentConfig:
     saturated at |a| = 1 (tanh passes no gradient there; what leaves cartpole_swingup's
     stuck runs pushing into the wall) is pulled back into tanh's range. 0: none (the
     paper's, TD3's)."""
+    huber: float = 0.0
+    """The critic's loss per sample: 0, the squared TD error d^2 (the paper's); delta > 0,
+    Huber's with this threshold, scaled to match it below: d^2 where |d| <= delta, else
+    2 delta |d| - delta^2 (its gradient 2 clip(d, -delta, delta): MR.Q's loss, which keeps a
+    rare large error from dominating a step)."""
     bootstrap_bn: BootstrapBN = BootstrapBN.train
     """With batch norm, how the Bellman target's networks normalise: `train` (the
     statistics of the batch of s', as every network of the update does) or `eval` (their
@@ -235,6 +241,7 @@ class AgentConfig:
         check_range("agent.target_noise_clip", self.target_noise_clip, low=0, low_open=True)
         check_range("agent.actor_delay", self.actor_delay, low=1)
         check_range("agent.actor_pre_tanh_penalty", self.actor_pre_tanh_penalty, low=0)
+        check_range("agent.huber", self.huber, low=0)
         check_range("agent.actor_lr", self.actor_lr, low=0, low_open=True)
         check_range("agent.critic_lr", self.critic_lr, low=0, low_open=True)
         check_range("agent.critic_weight_decay", self.critic_weight_decay, low=0)

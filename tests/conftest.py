@@ -81,6 +81,7 @@ def torch_threads():
 def ddpg_here(tmp_path, monkeypatch, capsys):
     """`ddpg ARGS` in this process, through the CLI's own `main`, from tmp_path: returns
     (exit code, stderr). For the checks of what a user is told, without a subprocess."""
+    from absl import logging as absl_logging
     from hydra.core.global_hydra import GlobalHydra
 
     from ddpg_cli.cli import main
@@ -93,6 +94,11 @@ def ddpg_here(tmp_path, monkeypatch, capsys):
     def call(args: list[str]) -> tuple[int, str]:
         GlobalHydra.instance().clear()
         capsys.readouterr()
+        # Hydra's logging set-up closes every existing handler; absl's closes its stream
+        # unless that is sys.stderr, and it holds whatever stderr was when absl first logged
+        # (pytest's own capture, in some test orders): this test's stderr while main runs
+        absl_handler = absl_logging.get_absl_handler().python_handler
+        absl_stream, absl_handler.stream = absl_handler.stream, sys.stderr
         code = 0
         try:
             main(list(args))
@@ -100,6 +106,7 @@ def ddpg_here(tmp_path, monkeypatch, capsys):
             code = exit_.code if isinstance(exit_.code, int) else 1
         finally:
             GlobalHydra.instance().clear()
+            absl_handler.stream = absl_stream
         return code, capsys.readouterr().err
 
     return call

@@ -7,8 +7,10 @@ none) and importance weights w (1 when none):
 
     a'   = clip(mu'(s') + clip(eps, -c, c), -1, 1),  eps ~ N(0, sigma^2)   (sigma = 0: mu'(s'))
     y    = k r + g (1 - d) min_i Q'_i(s', a')                               (k: reward scale)
-    L_Q  = sum_i mean_b w_b (Q_i(s, a) - y)^2, one Adam step, with L2 decay lambda theta added
-           to the gradient of each decayed critic parameter (the paper's "L2 weight decay")
+    L_Q  = sum_i mean_b w_b l(Q_i(s, a) - y), one Adam step, with L2 decay lambda theta added
+           to the gradient of each decayed critic parameter (the paper's "L2 weight decay");
+           l(d) = d^2, or with a Huber threshold h (MR.Q's loss): d^2 for |d| <= h, else
+           2 h |d| - h^2
     every `delay`-th critic step:
       L_mu = -mean_b Q_1(s, mu(s)) + p mean(z^2),  mu(s) = tanh(z)          (p: pre-tanh penalty)
       one Adam step of the actor, then theta' <- tau theta + (1 - tau) theta' for every
@@ -62,6 +64,7 @@ class Reference:
         noise_clip=0.5,
         delay=1,
         penalty=0.0,
+        huber=0.0,
     ):
         self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
         self.targets = actor_target is not None
@@ -85,6 +88,14 @@ class Reference:
         self.critic_opt = torch.optim.Adam([g for g in groups if g["params"]], lr=critic_lr)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
         self.steps = 0
+        self.huber = huber
+
+    def loss(self, d):
+        """d^2, or Huber's (times 2) beyond the threshold: 2 h |d| - h^2."""
+        if self.huber <= 0:
+            return d**2
+        h = self.huber
+        return torch.where(d.abs() <= h, d**2, 2 * h * d.abs() - h**2)
 
     def update(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
         with torch.no_grad():
@@ -96,7 +107,7 @@ class Reference:
             g = self.gamma if discount is None else discount
             y = self.reward_scale * reward + g * (1.0 - terminated) * next_q
         w = torch.ones_like(reward) if weights is None else weights
-        critic_loss = sum((w * (q(obs, action) - y) ** 2).mean() for q in _heads(self.critic))
+        critic_loss = sum((w * self.loss(q(obs, action) - y)).mean() for q in _heads(self.critic))
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()

@@ -32,6 +32,7 @@ def reference_for(agent, overrides) -> Reference:
         noise_clip=a.target_noise_clip,
         delay=a.actor_delay,
         penalty=a.actor_pre_tanh_penalty,
+        huber=a.huber,
     )
 
 
@@ -77,6 +78,8 @@ CASES = {
     # TD3: twin critics, target smoothing, the delay, the pre-tanh penalty; with n-step returns
     "td3": ["preset=td3"],
     "td3_no_layernorm_tau": ["preset=td3", "network.critic_layer_norm=false", "agent.tau=0.1"],
+    # MR.Q's Huber loss; at threshold 0.5 about 60% of these batches' TD errors lie beyond it
+    "td3_huber": ["preset=td3", "agent.huber=0.5"],
     "td3_delay3_noise": [
         "preset=td3",
         "agent.actor_delay=3",
@@ -89,6 +92,7 @@ CASES = {
 # make test-fast runs the default engine (fused) on the cases whose rules differ most, with
 # n-step discounts and importance weights; the rest are `thorough`
 FAST = {("fused", c, "n_step_weighted") for c in ("target_bn", "dpg", "td3", "td3_delay3_noise")}
+FAST |= {("fused", "td3_huber", "n_step_weighted"), ("autograd", "td3_huber", "n_step_weighted")}
 FAST |= {("autograd", "td3", "n_step_weighted"), ("fused", "decay_all_reward_scale", "n_step_weighted")}
 
 

@@ -61,3 +61,18 @@ def test_polyak_moves_each_target_tau_of_the_way():
     rules.polyak_(ts, os_, 0.5)
     torch.testing.assert_close(ts[0], torch.full((2,), 0.5))
     torch.testing.assert_close(ts[1], torch.tensor([0.5]))
+
+
+def test_huber_loss_is_the_square_inside_and_linear_outside_with_a_clipped_slope():
+    d = torch.tensor([-3.0, -0.5, -0.2, 0.0, 0.1, 0.5, 2.0])
+    h = 0.5
+    want = torch.tensor([2 * h * 3 - h * h, 0.25, 0.04, 0.0, 0.01, 0.25, 2 * h * 2 - h * h])
+    torch.testing.assert_close(rules.td_loss(d, h), want)
+    torch.testing.assert_close(rules.td_loss(d, 0.0), d * d)
+    torch.testing.assert_close(rules.td_slope(d, h), torch.tensor([-0.5, -0.5, -0.2, 0.0, 0.1, 0.5, 0.5]))
+    x = d.clone().requires_grad_(True)
+    rules.td_loss(x, h).sum().backward()
+    torch.testing.assert_close(x.grad, 2 * rules.td_slope(d, h))  # the slope is half the gradient
+    q, y, w = torch.tensor([[1.0, 3.0], [0.0, -2.0]]), torch.tensor([0.8, 0.0]), torch.tensor([1.0, 0.5])
+    per = rules.td_loss(q - y, 1.0)
+    torch.testing.assert_close(rules.critic_loss(q, y, w, huber=1.0), (w * per).mean(dim=1).sum())

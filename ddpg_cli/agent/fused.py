@@ -428,6 +428,7 @@ class FusedUpdate:
         self.target_noise, self.target_noise_clip = settings.target_noise, settings.target_noise_clip
         self.actor_delay = settings.actor_delay
         self.pre_tanh_penalty = settings.pre_tanh_penalty
+        self.huber = settings.huber
         self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
         actor, critic = cast(Any, nets.actor), nets.critic  # Actor, Critic or Critics
         act_dim = [m for m in actor.net if isinstance(m, nn.Linear)][-1].out_features
@@ -506,11 +507,17 @@ class FusedUpdate:
             tape_j: list = []
             q = head.q(obs, action, tape_s, tape_j)
             diff = q - y
-            wdiff = diff if weights is None else diff * weights
+            if self.huber > 0:  # l(d) = Huber's, x2: its slope d clipped (rules.td_slope)
+                slope = rules.td_slope(diff, self.huber)
+                wdiff = slope if weights is None else slope * weights
+                loss = rules.td_loss(diff, self.huber)
+                losses.append(loss if weights is None else loss * weights)
+            else:
+                wdiff = diff if weights is None else diff * weights
+                losses.append(wdiff * diff)
             head.backward(tape_s, tape_j, wdiff.mul(2.0 / batch).unsqueeze(1))
             qs.append(q)
             diffs.append(diff)
-            losses.append(wdiff * diff)
         if len(self.critics) == 1:
             torch.mean(losses[0], dim=0, out=self.stats[0])
             torch.mean(qs[0], dim=0, out=self.stats[2])

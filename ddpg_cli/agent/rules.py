@@ -5,7 +5,8 @@ and a population's stacked update) computes, DDPG (Lillicrap et al., 2015) with 
     target_action   a' = clip(mu'(s') + clip(eps, -c, c), -1, 1), eps ~ N(0, sigma^2)
     clipped_min     Q'(s', a') = min_i Q'_i(s', a') over the target critics
     bellman_target  y = k r + g (1 - d) Q'(s', a'), g = gamma^m per sample (n-step) or gamma
-    critic_loss     sum_i mean_b w_b (Q_i(s, a) - y)^2 (w = 1 unless prioritized)
+    critic_loss     sum_i mean_b w_b l(Q_i(s, a) - y) (w = 1 unless prioritized), l(d) = d^2,
+                    or with Huber's threshold h: d^2 for |d| <= h, else 2 h |d| - h^2
     actor_loss      -mean_b Q_1(s, mu(s)) + p mean(z^2), mu(s) = tanh(z)
     actor_steps     the actor (and the soft update) steps after every `delay`-th critic step
     polyak_         theta' <- theta' + tau (theta - theta'), for every target
@@ -48,9 +49,29 @@ def bellman_target(reward, next_q, terminated, discount, gamma: float, reward_sc
     return torch.addcmul(reward, next_q, (1.0 - terminated) * discount)
 
 
-def critic_loss(q: torch.Tensor, y: torch.Tensor, weights: torch.Tensor | None) -> torch.Tensor:
-    """Each critic's mean (importance-weighted) squared TD error, summed over the critics;
+def td_loss(diff: torch.Tensor, huber: float) -> torch.Tensor:
+    """l(d) per sample: d^2, or (huber > 0) d^2 within +-huber and 2 huber |d| - huber^2
+    beyond (torch's Huber loss times 2, so that both agree for small errors)."""
+    if huber <= 0:
+        return diff * diff
+    size = diff.abs()
+    return torch.where(size <= huber, diff * diff, (2.0 * huber) * size - huber * huber)
+
+
+def td_slope(diff: torch.Tensor, huber: float) -> torch.Tensor:
+    """dl/dd / 2: d, or d clipped to +-huber (what a hand-written engine back-propagates)."""
+    return diff if huber <= 0 else diff.clamp(-huber, huber)
+
+
+def critic_loss(
+    q: torch.Tensor, y: torch.Tensor, weights: torch.Tensor | None, huber: float = 0.0
+) -> torch.Tensor:
+    """Each critic's mean (importance-weighted) TD loss l(q - y), summed over the critics;
     `q` is (batch,) for one critic or (critics, batch)."""
+    if huber > 0:
+        per = td_loss(q - y, huber)
+        per = per if weights is None else weights * per
+        return per.mean(dim=-1).sum() if q.dim() == 2 else per.mean()
     if q.dim() == 2:
         sq = (q - y) ** 2 if weights is None else weights * (q - y) ** 2
         return sq.mean(dim=1).sum()

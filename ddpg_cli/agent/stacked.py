@@ -415,6 +415,8 @@ def shared_settings(settings: list[Settings]) -> Settings:
         values = {getattr(s, key) for s in settings}
         if len(values) > 1:
             raise UserError(f"a population's members share agent settings; {key} differs: {sorted(values)}")
+    if s0.huber > 0:
+        raise UserError("population.size>1 runs DDPG's fused update with the squared loss: no agent.huber")
     if s0.target_noise > 0 or s0.actor_delay > 1:
         raise UserError("population.size>1 runs DDPG's fused update: no target_noise or actor_delay")
     return s0

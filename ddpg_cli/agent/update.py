@@ -146,6 +146,7 @@ class Settings:
     target_noise_clip: float = 0.5
     actor_delay: int = 1
     pre_tanh_penalty: float = 0.0
+    huber: float = 0.0
     bootstrap_bn: str = "train"
     precision: str = "fp32"
 
@@ -163,6 +164,7 @@ class Settings:
             target_noise_clip=float(agent_cfg.target_noise_clip),
             actor_delay=int(agent_cfg.actor_delay),
             pre_tanh_penalty=float(agent_cfg.actor_pre_tanh_penalty),
+            huber=float(agent_cfg.huber),
             bootstrap_bn=str(agent_cfg.bootstrap_bn),
             precision=str(agent_cfg.precision),
         )
@@ -313,7 +315,7 @@ class AutogradUpdate:
         critic = self.nets.critic
         y = self.bellman_target(reward, next_obs, terminated, discount)
         q = critic(obs, action)  # (batch,), or (critics, batch)
-        critic_loss = rules.critic_loss(q, y, weights)  # each critic learns y
+        critic_loss = rules.critic_loss(q, y, weights, self.s.huber)  # each critic learns y
         td_error = ((q[0] if q.dim() == 2 else q) - y).detach()
         self.critic_opt.zero_grad()
         critic_loss.backward()
