@@ -104,9 +104,8 @@ def main() -> None:
     for name, overrides in CASES.items():
         row = measure(overrides, args.rounds, args.updates)
         out["rows"][name] = row
-        print(
-            f"| {name} | {row['fused_us']:.0f} | {row['stacked_k1_us']:.0f} | {row['stacked_over_fused']:.2f} |"
-        )
+        cells = f"{row['fused_us']:.0f} | {row['stacked_k1_us']:.0f} | {row['stacked_over_fused']:.2f}"
+        print(f"| {name} | {cells} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {args.out}")
