@@ -25,9 +25,9 @@ train: install
 test: install
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-# under a minute: no learning checks, no ddpg subprocesses, no long checks (`thorough`)
+# no learning checks, no ddpg subprocesses, no long checks (`thorough`); on every core
 test-fast: install
-	$(BIN)/python -m pytest -m "not slow and not thorough" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n auto -m "not slow and not thorough" $(PYTEST_ARGS)
 
 # about 4 minutes: fails if preset=tuned or preset=td3 stops learning cartpole_swingup
 check-tuned: install

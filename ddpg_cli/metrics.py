@@ -35,9 +35,11 @@ CSV_COLUMNS = [
     "sps",
 ]
 
-console = Console(stderr=True)
+# soft_wrap: a message is one line however narrow the terminal (rich would break it at the
+# width, and a user's grep or a test would see two); tables still fit the width
+console = Console(stderr=True, soft_wrap=True)
 if not console.is_terminal and "COLUMNS" not in os.environ:
-    console = Console(stderr=True, width=160)  # logs and pipes: room for the tables
+    console = Console(stderr=True, width=160, soft_wrap=True)  # logs and pipes: room for the tables
 
 
 def _fmt(value: Any) -> Any:
