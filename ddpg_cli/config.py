@@ -44,6 +44,11 @@ def check_choice(key: str, value, allowed: tuple[str, ...]) -> None:
 def check_update(update: str, net_kind: str) -> None:
     """agent.update names a known implementation that can run these networks."""
     check_choice("agent.update", update, tuple(Update))
+    if update == Update.fused and net_kind == NetworkKind.simba:
+        raise UserError(
+            "agent.update=fused is written for plain MLP networks, not network.kind=simba; "
+            "use agent.update=autograd (and network.batch_norm=false: SimBa has LayerNorms instead)"
+        )
     if update == Update.fused and net_kind != NetworkKind.mlp:
         raise UserError(
             f"agent.update=fused is written for MLP networks, not network.kind={net_kind}; "

@@ -150,7 +150,10 @@ def test_simba_networks_have_the_papers_shape_and_train(tmp_path):
 def test_simba_is_refused_where_it_cannot_run():
     from ddpg_cli.agent.ddpg import build_agent
 
-    with pytest.raises(UserError, match="agent.update=fused is written for MLP networks"):
+    with pytest.raises(
+        UserError,
+        match="agent.update=fused is written for plain MLP networks, not network.kind=simba; use agent.update=autograd .and network.batch_norm=false",
+    ):
         build_agent(typed(compose(["network=simba", "agent.update=fused"])), (5,), 2, torch.device("cpu"))
     with pytest.raises(UserError, match="network.kind=simba has no batch norm"):
         build_agent(typed(compose([*SIMBA, "network.batch_norm=true"])), (5,), 2, torch.device("cpu"))
