@@ -152,7 +152,7 @@ def test_simba_is_refused_where_it_cannot_run():
 
     with pytest.raises(
         UserError,
-        match="agent.update=fused is written for plain MLP networks, not network.kind=simba; use agent.update=autograd .and network.batch_norm=false",
+        match=r"not network.kind=simba; use agent.update=autograd \(and network.batch_norm=false",
     ):
         build_agent(typed(compose(["network=simba", "agent.update=fused"])), (5,), 2, torch.device("cpu"))
     with pytest.raises(UserError, match="network.kind=simba has no batch norm"):
