@@ -244,3 +244,26 @@ def test_the_paper_figure_sweeps_every_task_and_variant_on_fresh_seeds():
         cfg = validate_train(compose([f"env={env}", "+experiment=paper_figure_pixels"]))
         assert cfg.env.pixels and cfg.network.kind == "conv" and cfg.train.frames >= 300_000
         assert cfg.agent.target_networks and cfg.network.batch_norm and cfg.network.bn_scope == "actor"
+
+
+def test_the_sample_efficiency_runs_keep_development_and_report_seeds_apart():
+    """Issue 31's protocol: choices on seeds 0-4 of the four development tasks; reports on
+    seeds 100-104 there (held-out tasks on 100-102), never a development seed."""
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.runtime import validate_train
+
+    dev = OmegaConf.load(REPO / "conf" / "experiment" / "sample_efficiency_dev.yaml").hydra.sweeper.params
+    rep = OmegaConf.load(REPO / "conf" / "experiment" / "sample_efficiency_report.yaml").hydra.sweeper.params
+    tasks = "cartpole_swingup,reacher_easy,cheetah_run,walker_walk"
+    assert dev.env == tasks and rep.env == tasks
+    dev_seeds = {int(s) for s in str(dev.seed).split(",")}
+    rep_seeds = {int(s) for s in str(rep.seed).split(",")}
+    assert dev_seeds == set(range(5)) and rep_seeds == set(range(100, 105))
+    cfg = validate_train(
+        compose(["env=cheetah_run", "+experiment=sample_efficiency_dev", "network.obs_norm=true"])
+    )
+    assert cfg.train.frames == 100_000 and cfg.agent.critics == 2 and cfg.network.obs_norm  # preset=td3's
+    for env in ("finger_spin", "ball_in_cup_catch"):
+        cfg = validate_train(compose([f"env={env}", "preset=td3", "+experiment=sample_efficiency_report"]))
+        assert cfg.train.frames == 100_000 and cfg.agent.critics == 2
