@@ -3,10 +3,13 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
 
 - paper: the paper preset on cartpole_balance (batch norm, OU noise, the fused update);
 - tuned_per_nstep: preset=tuned with buffer=prioritized and 3-step returns on Pendulum-v1;
-- resumed: the paper preset on Pendulum-v1 for 2000 frames, then `resume=` to 4000.
+- resumed: the paper preset on Pendulum-v1 for 2000 frames, then `resume=` to 4000;
+- pixels: variant=pixels on cartpole_balance (the conv networks, the autograd update, the
+  frame replay and the render-once action repeat), 2000 frames: two episodes.
 
     .venv/bin/python bench/behaviour.py --write   # record bench/results/behaviour.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
+    .venv/bin/python bench/behaviour.py --only pixels --write   # record one run, keep the rest
 
 The record names the machine it was made on (CPU, torch): float rounding can differ
 between CPUs, so a difference on another CPU is not by itself a change of behaviour; re-record
@@ -44,6 +47,10 @@ CONFIGS: dict[str, list[list[str]]] = {
         ["env=pendulum", "train.frames=2000", "eval.every=500", "checkpoint.every=1000"],
         ["resume={run}", "train.frames=4000"],
     ],
+    "pixels": [
+        ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
+        + ["eval.every=1000", "checkpoint.every=1000"]
+    ],
 }
 
 
@@ -80,13 +87,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="record instead of compare")
     parser.add_argument("--record", type=Path, default=RECORD)
+    parser.add_argument("--only", nargs="+", choices=list(CONFIGS), default=list(CONFIGS))
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        got = {name: rows_of(name, steps, Path(tmp)) for name, steps in CONFIGS.items()}
+        got = {name: rows_of(name, CONFIGS[name], Path(tmp)) for name in args.only}
     here = machine()
     if args.write:
         args.record.parent.mkdir(parents=True, exist_ok=True)
-        args.record.write_text(json.dumps({"machine": here, "runs": got}) + "\n")
+        kept = {}
+        if set(args.only) != set(CONFIGS) and args.record.is_file():  # one run added to the record
+            old = json.loads(args.record.read_text())
+            if old["machine"] != here:
+                raise SystemExit(f"the record was made on {old['machine']}: re-record every run here")
+            kept = old["runs"]
+        args.record.write_text(json.dumps({"machine": here, "runs": {**kept, **got}}) + "\n")
         print(f"recorded {', '.join(f'{k} ({len(v)} rows)' for k, v in got.items())} in {args.record}")
         return
     record = json.loads(args.record.read_text())
