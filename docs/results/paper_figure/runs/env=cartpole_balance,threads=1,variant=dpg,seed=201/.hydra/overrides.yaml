@@ -1,0 +1,5 @@
+- env=cartpole_balance
+- variant=dpg
+- seed=201
+- +experiment=paper_figure
+- threads=1
