@@ -1,0 +1,10 @@
+- preset=td3
+- train.frames=100000
+- eval.every=10000
+- eval.episodes=10
+- checkpoint.every=100000
+- logger.progress=False
+- logger.tensorboard=False
+- network.obs_norm=True
+- env=reacher_easy
+- seed=2
