@@ -23,7 +23,7 @@ train: install
 	$(BIN)/ddpg train env=cartpole_swingup $(ARGS)
 
 test: install
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n auto $(PYTEST_ARGS)
 
 # no learning checks, no ddpg subprocesses, no long checks (`thorough`); on every core
 test-fast: install

@@ -267,6 +267,12 @@ def progress_bar(total: int, enabled: bool) -> Progress:
     )
 
 
+def print_table(table: Table) -> None:
+    """A table is drawn to the terminal's width, its title and cells wrapped to fit (messages,
+    printed with the console's soft wrap, stay whole lines instead)."""
+    console.print(table, soft_wrap=False)
+
+
 def summary_table(title: str, rows: dict[str, Any]) -> Table:
     table = Table(title=title, show_header=False, title_justify="left")
     table.add_column("key", style="bold")

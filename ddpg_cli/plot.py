@@ -22,7 +22,7 @@ from omegaconf import OmegaConf
 from rich.table import Table
 
 from ddpg_cli import table1
-from ddpg_cli.metrics import console
+from ddpg_cli.metrics import console, print_table
 from ddpg_cli.runs import Run, find_runs
 from ddpg_cli.runtime import check_choice
 
@@ -423,7 +423,7 @@ def print_scores(rows: list[dict]) -> None:
             _f(r["norm_mean"], 2),
             _f(r["norm_best"], 2),
         )
-    console.print(table)
+    print_table(table)
 
 
 def figure_title(root: Path, keys: list[str], title: str | None = None) -> str:

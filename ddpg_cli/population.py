@@ -30,7 +30,7 @@ from ddpg_cli.agent.stacked import StackedUpdate
 from ddpg_cli.agent.update import Nets, Settings
 from ddpg_cli.config import POPULATION_VARIED, PopulationConfig, TrainConfig, to_dict
 from ddpg_cli.errors import UserError
-from ddpg_cli.metrics import console, progress_bar, summary_table
+from ddpg_cli.metrics import console, print_table, progress_bar, summary_table
 from ddpg_cli.runs import RunLock, record_frames, write_status
 from ddpg_cli.train import StopRequest, Trainer, lockstep, validated
 
@@ -225,7 +225,7 @@ class Population:
             "frames/s (all members)": k * (first.frame - start_frame) / max(elapsed, 1e-9),
         }
         rows |= {f"final eval {t.run_dir.name}": t.last_eval for t in self.members}
-        console.print(summary_table(f"ddpg train: {self.cfg.env.id}, population of {k}", rows))
+        print_table(summary_table(f"ddpg train: {self.cfg.env.id}, population of {k}", rows))
         if stop.signum:
             console.print(
                 f"stopped by {stop.name} at frame {first.frame:,}; checkpoints written. "

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
-from ddpg_cli.metrics import console
+from ddpg_cli.metrics import console, print_table
 from ddpg_cli.runs import Run, find_runs
 from ddpg_cli.runtime import check_choice
 
@@ -107,6 +107,6 @@ def summarize(cfg) -> float:
             f"{r['frames']:,}",
             f"{r['wall_time_s']:.0f}",
         )
-    console.print(table)
+    print_table(table)
     console.print(f"{len(rows)} groups; wrote {out}")
     return float(len(rows))

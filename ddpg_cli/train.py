@@ -34,7 +34,7 @@ from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import TrainConfig, to_dict
 from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
-from ddpg_cli.metrics import Metrics, console, progress_bar, summary_table
+from ddpg_cli.metrics import Metrics, console, print_table, progress_bar, summary_table
 from ddpg_cli.rollout import run_episodes
 from ddpg_cli.runs import RunLock, record_frames, truncate_metrics, write_status
 from ddpg_cli.runtime import (
@@ -486,7 +486,7 @@ class Trainer:
         }
         if self.cfg.eval.video:
             rows["eval videos"] = f"{self.run_dir / 'videos'} ({self.video_time:.1f} s recording)"
-        console.print(summary_table(f"ddpg train: {self.cfg.env.id}", rows))
+        print_table(summary_table(f"ddpg train: {self.cfg.env.id}", rows))
         if self.stop.signum:
             console.print(
                 f"stopped by {self.stop.name} at frame {self.frame:,}; checkpoint written. "

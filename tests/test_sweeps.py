@@ -179,7 +179,9 @@ def test_summarize_keeps_a_mixed_history_readable(tmp_path):
     assert "buffer.capacity=" in wide.stderr  # a folded key is named in its cell
     for width in (120, 80):  # the whole table fits the terminal, cells folded as needed
         lines = run_ddpg(["summarize", str(root)], tmp_path, env={"COLUMNS": str(width)}).stderr.splitlines()
-        assert max(len(ln) for ln in lines) <= width
+        # the closing message names a file: it stays one line, whole, so the path can be copied
+        assert lines[-1].endswith(f"wrote {root / 'summary.csv'}")
+        assert max(len(ln) for ln in lines[:-1]) <= width, "\n".join(lines)
         border = next(ln for ln in lines if ln.startswith("┏"))
         assert border.endswith("┓")
     rows = list(csv.DictReader((root / "summary.csv").open()))
