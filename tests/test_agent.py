@@ -247,12 +247,27 @@ def test_update_matches_plain_reference(update):
     ],
 )
 def test_fused_update_equals_autograd_update(overrides):
+    # Without target networks and bootstrapping in eval mode, the critic's target moves with
+    # the critic, and float32's rounding grows: the two agree to 1.2e-7 after 20 updates and
+    # then part to 6e-6 by 30 on the AMD EPYC (2e-6 passed on an Intel Xeon). In float64 they
+    # agree to 2e-19 there: this case is compared in float64, where the maths, not the
+    # rounding, has to agree.
+    exact = overrides == ["agent.bootstrap_bn=eval", "variant=dpg_bn"]
+    before = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64 if exact else torch.float32)
+    try:
+        compare_fused_with_autograd(overrides, atol=1e-12 if exact else 2e-6)
+    finally:
+        torch.set_default_dtype(before)
+
+
+def compare_fused_with_autograd(overrides: list[str], atol: float) -> None:
     """agent.update=fused computes what the autograd + torch.optim update computes.
 
     30 updates on random batches from the same initial networks; every parameter, batch-norm
     buffer, target and Adam moment agrees to 2e-6 absolute (float32 rounding: the fused
     update sums the critic's second layer in another order), and the returned losses and TD
-    errors to 3e-6 (bootstrapping in eval mode without targets drifts to 2.1e-6 at 1 thread).
+    errors to 3e-6 (the case that float32 cannot hold to that is compared in float64, above).
     Left out: biases whose gradient is zero in exact arithmetic (a constant shift that the
     next batch norm removes) and which no decay moves; Adam turns their rounding-level
     gradients into steps of up to lr, different in each implementation. The reward_scale case
@@ -264,10 +279,10 @@ def test_fused_update_equals_autograd_update(overrides):
     plain = agent_for(*overrides, "agent.update=autograd")
     assert (fused.update_kind, plain.update_kind) == ("fused", "autograd")
     for i in range(30):
-        b = random_batch(seed=i)
+        b = {k: v.to(torch.get_default_dtype()) for k, v in random_batch(seed=i).items()}
         b["terminated"][:5] = 1.0
         # the stats and the TD errors
-        torch.testing.assert_close(fused.update(b), plain.update(b), atol=3e-6, rtol=1e-5)
+        torch.testing.assert_close(fused.update(b), plain.update(b), atol=1.5 * atol, rtol=1e-5)
     decays_all = plain.updater.s.decay_scope == "all" and plain.cfg.critic_weight_decay > 0
     for name, module in plain.modules().items():
         other = fused.modules()[name].state_dict()
@@ -275,7 +290,7 @@ def test_fused_update_equals_autograd_update(overrides):
         for key, value in module.state_dict().items():
             if key in skip:
                 continue
-            torch.testing.assert_close(other[key], value, atol=2e-6, rtol=0, msg=f"{name}.{key}")
+            torch.testing.assert_close(other[key], value, atol=atol, rtol=0, msg=f"{name}.{key}")
     for opt_name in ("actor_opt", "critic_opt"):
         # one saved form: per parameter, in parameter order, whichever update wrote it
         state = getattr(plain, opt_name).state_dict()
