@@ -42,19 +42,19 @@ def test_intervals_match_rliable_called_directly():
     rng = np.random.default_rng(2)
     x = rng.gamma(2.0, size=(5, 3))  # 5 runs of 3 tasks
     y = rng.gamma(1.5, size=(4, 3))
-    point, low, high = stats.iqm_ci(x, reps=500, seed=7)
-    assert (point, low, high) == stats.iqm_ci(x, reps=500, seed=7)  # reproducible
+    point, low, high = stats.iqm_ci(x, reps=100, seed=7)
+    assert (point, low, high) == stats.iqm_ci(x, reps=100, seed=7)  # reproducible
     np.random.seed(7)  # rliable resamples from numpy's global generator
     ref_point, ref_ci = library.get_interval_estimates(
-        {"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=500
+        {"x": x}, lambda s: np.array([metrics.aggregate_iqm(s)]), reps=100
     )
     assert point == pytest.approx(float(ref_point["x"][0]))
     assert [low, high] == pytest.approx(np.asarray(ref_ci["x"]).ravel().tolist())
     assert low < point < high
-    p, p_low, p_high = stats.improvement_ci(x, y, reps=500, seed=7)
+    p, p_low, p_high = stats.improvement_ci(x, y, reps=100, seed=7)
     np.random.seed(7)
     ref_point, ref_ci = library.get_interval_estimates(
-        {"xy": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=500
+        {"xy": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]), reps=100
     )
     assert p == pytest.approx(float(ref_point["xy"][0]))
     assert [p_low, p_high] == pytest.approx(np.asarray(ref_ci["xy"]).ravel().tolist())
