@@ -68,6 +68,15 @@ def no_unmarked_subprocess(request, monkeypatch):
     yield
 
 
+def pytest_configure(config):
+    """Under pytest-xdist each worker takes its share of the cores for torch's threads: two
+    workers of two threads each on two cores made the population tests 7-10x slower (34 s
+    against 3-5 s), OpenMP's threads waiting on each other."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers > 1:
+        torch.set_num_threads(max(1, len(os.sched_getaffinity(0)) // workers))
+
+
 @pytest.fixture(autouse=True)
 def torch_threads():
     """A Trainer built in process sets torch's thread count (train.threads, runtime.py); each
