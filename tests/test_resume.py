@@ -108,6 +108,23 @@ def test_signal_checkpoints_and_exits_0_then_resume_continues(tmp_path, sig):
 
 
 @pytest.mark.thorough
+def test_a_signal_stops_a_local_sweep_with_the_job_it_interrupted(tmp_path):
+    """In a sweep run in this process (the basic launcher), Ctrl-C or SIGTERM checkpoints the
+    running job and starts no other: before, the next job began as if nothing had happened."""
+    sweep = tmp_path / "sweep"
+    child = start(["train", "-m", *SMALL, "train.frames=100000", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path)
+    assert wait_for(lambda: any(sweep.glob("*seed=0/checkpoints/last.pt")))
+    child.send_signal(signal.SIGTERM)
+    _, err = child.communicate(timeout=60)
+    assert child.returncode == 0, err[-2000:]
+    (first,) = sweep.glob("*seed=0")
+    assert json.loads((first / "status.json").read_text())["status"] == "interrupted"
+    assert not list(sweep.glob("*seed=1")), "the next job started"
+    assert f"the sweep stops with job 0 ({first.name})" in err.replace("\n", "")
+    assert "Traceback" not in err
+
+
+@pytest.mark.thorough
 def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
     run_dir = tmp_path / "twice"
     child = start(
