@@ -112,7 +112,9 @@ def test_a_signal_stops_a_local_sweep_with_the_job_it_interrupted(tmp_path):
     """In a sweep run in this process (the basic launcher), Ctrl-C or SIGTERM checkpoints the
     running job and starts no other: before, the next job began as if nothing had happened."""
     sweep = tmp_path / "sweep"
-    child = start(["train", "-m", *SMALL, "train.frames=100000", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path)
+    child = start(
+        ["train", "-m", *SMALL, "train.frames=100000", "seed=0,1", f"hydra.sweep.dir={sweep}"], tmp_path
+    )
     assert wait_for(lambda: any(sweep.glob("*seed=0/checkpoints/last.pt")))
     child.send_signal(signal.SIGTERM)
     _, err = child.communicate(timeout=60)
