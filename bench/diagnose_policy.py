@@ -68,7 +68,8 @@ def diagnose(path: str) -> None:
         f"pre-tanh |median| {np.median(np.abs(pre)):.2f}, max {np.abs(pre).max():.1f}"
     )
     print(
-        f"  state[0] (cartpole: cart position) first/last: {obss[0, 0]:+.2f} / {obss[-1, 0]:+.2f}; "
+        f"  state[0]{' (the cart position)' if 'cartpole' in str(cfg.env.id) else ''} first/last: "
+        f"{obss[0, 0]:+.2f} / {obss[-1, 0]:+.2f}; "
         f"Q(s,mu(s)) mean {q_pi.mean():.1f}; argmax_a Q mean {best_a.mean():+.2f}, "
         f"agree sign with mu: {np.mean(np.sign(best_a) == np.sign(acts[:, 0])):.2f}; "
         f"Q range over a (mean over states): {(qs.max(1).values - qs.min(1).values).mean():.2f}"
