@@ -59,10 +59,16 @@ def run(
 
 
 def run_timed(
-    task: str, k: int, tmp: Path, overrides: tuple[str, ...] = (), timing=TASKS, source: Path | None = None
+    task: str,
+    k: int,
+    tmp: Path,
+    overrides: tuple[str, ...] = (),
+    timing=TASKS,
+    source: Path | None = None,
+    core: int = 0,
 ) -> tuple[float, float]:
     """`run`'s frames/s over the window, and the whole process's CPU seconds (user + system,
-    from wait4: what descheduling by other processes does not stretch)."""
+    from wait4: what descheduling by other processes does not stretch); pinned to `core`."""
     episode, frames, warmup = timing[task]
     run_dir = tmp / f"{task}-k{k}-{len(list(tmp.iterdir()))}"
     script = (
@@ -89,7 +95,7 @@ def run_timed(
         *overrides,
     ]
     if shutil.which("taskset"):
-        cmd = ["taskset", "-c", "0", *cmd]
+        cmd = ["taskset", "-c", str(core), *cmd]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
     if source is not None:  # and run from there: `python -m` puts the working directory first
         env["PYTHONPATH"] = str(source)
