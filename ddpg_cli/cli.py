@@ -35,8 +35,9 @@ def _train(cfg) -> float:
     hydra_cfg = HydraConfig.get()
     if cfg.logger.wandb and cfg.logger.wandb_group is None and hydra_cfg.mode == RunMode.MULTIRUN:
         cfg.logger.wandb_group = str(hydra_cfg.sweep.dir)  # a -m sweep is one W&B group
-    value = launch(cfg, _run_dir())
-    _stop_a_local_sweep_when_interrupted(hydra_cfg, _run_dir())
+    run_dir = _run_dir()
+    value = launch(cfg, run_dir)
+    _stop_a_local_sweep_when_interrupted(hydra_cfg, run_dir)
     return value
 
 
@@ -44,12 +45,10 @@ def _stop_a_local_sweep_when_interrupted(hydra_cfg, run_dir: Path) -> None:
     """A job stopped by a signal checkpoints and returns; in a sweep that runs its jobs in this
     process (Hydra's basic launcher) the signal meant the sweep, so the jobs after it are not
     started. (Launchers with processes of their own, joblib and SLURM, pass signals to them.)"""
-    from hydra.types import RunMode
-
     from ddpg_cli.runs import status_of
 
     basic = "BasicLauncher" in str(hydra_cfg.launcher.get("_target_", ""))
-    if hydra_cfg.mode == RunMode.MULTIRUN and basic and status_of(run_dir) == "interrupted":
+    if _multirun() and basic and status_of(run_dir) == "interrupted":
         from ddpg_cli.metrics import console
 
         console.print(
