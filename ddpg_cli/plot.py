@@ -49,6 +49,15 @@ def max_return(env) -> float:
     return GYM_MAX_RETURN.get(str(env.id), math.nan)
 
 
+def normaliser(env, rand: float):
+    """Table 1's normalisation of a return on env: (R - R_random) / (R_max - R_random), random
+    0 and the best possible return 1; None where the best possible return is unknown."""
+    r_max = max_return(env)
+    if not math.isfinite(r_max):
+        return None
+    return lambda value: (value - rand) / (r_max - rand)
+
+
 def group_key(run: Run, keys: list[str]) -> str:
     return ",".join(f"{k}={run.value(k)}" if len(keys) > 1 else run.value(k) for k in keys)
 
@@ -180,11 +189,7 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
             finals = [r.final_eval for r in runs if r.final_eval is not None]
             env = runs[0].config.env
             rand = randoms[task + f":{env.action_repeat}"]
-            r_max = max_return(env)
-
-            def norm(x, rand=rand, r_max=r_max):
-                return (x - rand) / (r_max - rand)
-
+            norm = normaliser(env, rand) or (lambda _: math.nan)
             rows.append(
                 {
                     "task": task,
@@ -236,12 +241,8 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
 
 
 def _normalised_finals(runs: list[Run], rand: float) -> list[float]:
-    r_max = max_return(runs[0].config.env)
-    return [
-        (r.final_eval - rand) / (r_max - rand)
-        for r in runs
-        if r.final_eval is not None and math.isfinite(r_max)
-    ]
+    norm = normaliser(runs[0].config.env, rand)
+    return [norm(r.final_eval) for r in runs if r.final_eval is not None] if norm else []
 
 
 def normalised_scores(table, randoms: dict[str, float]) -> dict[str, dict[str, list[float]]]:

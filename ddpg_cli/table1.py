@@ -64,18 +64,16 @@ class Scores:
     """Normalised scores of a plot's runs: table[task][group] -> runs, randoms as plot's."""
 
     def __init__(self, table: dict[str, dict[str, list[Run]]], randoms: dict[str, float]):
-        from ddpg_cli.plot import max_return
+        from ddpg_cli.plot import normaliser
 
         self.table, self.tasks = table, sorted(table)
         self._norm = {}
         for task in self.tasks:
             env = next(iter(table[task].values()))[0].config.env
-            rand, top = randoms[f"{task}:{env.action_repeat}"], max_return(env)
-            self._norm[task] = (rand, top)
+            self._norm[task] = normaliser(env, randoms[f"{task}:{env.action_repeat}"])
 
     def normalise(self, task: str, value: float) -> float:
-        rand, top = self._norm[task]
-        return (value - rand) / (top - rand)
+        return self._norm[task](value)
 
     def runs(self, task: str, group: str) -> list[Run]:
         return [r for r in self.table[task].get(group, []) if r.evals]
@@ -83,13 +81,11 @@ class Scores:
     def finals(self, task: str, group: str, frame: int | None = None) -> list[float]:
         runs = self.runs(task, group)
         values = [r.final_eval if frame is None else score_at(r, frame) for r in runs]
-        return [
-            self.normalise(task, v) for v in values if v is not None and math.isfinite(self._norm[task][1])
-        ]
+        return [self.normalise(task, v) for v in values if v is not None and self._norm[task]]
 
     def best(self, task: str, group: str) -> float | None:
         bests = [r.best_eval for r in self.runs(task, group) if r.best_eval is not None]
-        return self.normalise(task, max(bests)) if bests and math.isfinite(self._norm[task][1]) else None
+        return self.normalise(task, max(bests)) if bests and self._norm[task] else None
 
 
 def _cell(point: float, low: float, high: float) -> str:
