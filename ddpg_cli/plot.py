@@ -275,7 +275,7 @@ def statistics_rows(
 ) -> dict[str, list[dict]]:
     """rliable's IQM with stratified-bootstrap 95% intervals: of the final return per task
     and group, of the normalised final score per group across its tasks, and P(A > B) of
-    normalised final scores for each pair of groups."""
+    normalised final scores for each pair of groups, over the tasks both have and on each."""
     from ddpg_cli import stats
 
     per_task: list[dict] = []
@@ -306,10 +306,14 @@ def statistics_rows(
         common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
         if not common:
             continue
-        x = stats.complete([norm[a][t] for t in common])
-        y = stats.complete([norm[b][t] for t in common])
-        point, low, high = stats.improvement_ci(x, y, reps=reps)
-        improvement.append({"a": a, "b": b, "tasks": ", ".join(common), "p": point, "low": low, "high": high})
+        # over the tasks both have, then (where that is more than one) on each of them
+        for tasks in [common] + ([[t] for t in common] if len(common) > 1 else []):
+            x = stats.complete([norm[a][t] for t in tasks])
+            y = stats.complete([norm[b][t] for t in tasks])
+            point, low, high = stats.improvement_ci(x, y, reps=reps)
+            improvement.append(
+                {"a": a, "b": b, "tasks": ", ".join(tasks), "p": point, "low": low, "high": high}
+            )
     return {"per_task": per_task, "overall": overall, "improvement": improvement}
 
 
@@ -369,7 +373,7 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path, thin: list[st
         lines += [
             "",
             "## Probability of improvement: P(a run of A ends above a run of B), "
-            "averaged over the tasks both have",
+            "averaged over the tasks both have, then on each task",
             "",
             "| A | B | tasks | P(A > B) | 95% CI |",
             "|---|---|---|---|---|",

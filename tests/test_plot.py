@@ -203,3 +203,20 @@ def test_a_group_keeps_one_colour_on_every_panel():
     paper = group_colours({"t": {"pixels": [], "target": [], "other": []}})
     assert paper["pixels"] == PAPER_COLOURS["pixels"] and paper["target"] == PAPER_COLOURS["target"]
     assert to_hex(paper["other"]) not in {PAPER_COLOURS["pixels"], PAPER_COLOURS["target"]}
+
+
+def test_probability_of_improvement_is_given_over_the_tasks_and_on_each():
+    """compare=A:B gives P(A > B) over the tasks both groups have and, where that is more than
+    one, on each task: A above B on one task and below on the other reads 1, 0 and 0.5."""
+    pytest.importorskip("rliable")
+    from ddpg_cli.plot import statistics_rows
+
+    norm = {
+        "A": {"t1": [0.9, 0.8, 0.85], "t2": [0.1, 0.2, 0.15]},
+        "B": {"t1": [0.5, 0.4, 0.45], "t2": [0.6, 0.7, 0.65]},
+    }
+    rows = {r["tasks"]: r for r in statistics_rows({}, norm, [("A", "B")], reps=50)["improvement"]}
+    assert set(rows) == {"t1, t2", "t1", "t2"}
+    assert rows["t1"]["p"] == 1.0 and rows["t2"]["p"] == 0.0 and rows["t1, t2"]["p"] == 0.5
+    single = statistics_rows({}, {"A": {"t1": [0.9, 0.8]}, "B": {"t1": [0.5, 0.4]}}, [("A", "B")], reps=50)
+    assert [r["tasks"] for r in single["improvement"]] == ["t1"]
