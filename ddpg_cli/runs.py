@@ -200,15 +200,15 @@ RESULT_FILES = (
 """What a committed result keeps of a run directory (never checkpoints or replay buffers)."""
 
 
-def export_runs(run_dirs: list[Path], dest: Path) -> list[Path]:
-    """Copy each run's RESULT_FILES into dest/<run dir name>/ (a name seen twice is an
-    error); returns the new directories. `ddpg plot dest` then reads them as it read the
-    originals."""
+def export_runs(run_dirs: list[Path], dest: Path, names: list[str] | None = None) -> list[Path]:
+    """Copy each run's RESULT_FILES into dest/<run dir name>/, or dest/<its name in names>/
+    (a name seen twice is an error); returns the new directories. `ddpg plot dest` then
+    reads them as it read the originals."""
     import shutil
 
     out = []
-    for run_dir in run_dirs:
-        target = Path(dest) / Path(run_dir).name
+    for run_dir, name in zip(run_dirs, names or [Path(r).name for r in run_dirs], strict=True):
+        target = Path(dest) / name
         if target in out:
             raise UserError(f"two runs named {target.name}: export them to different places")
         for name in RESULT_FILES:
