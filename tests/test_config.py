@@ -267,3 +267,10 @@ def test_the_sample_efficiency_runs_keep_development_and_report_seeds_apart():
     for env in ("finger_spin", "ball_in_cup_catch"):
         cfg = validate_train(compose([f"env={env}", "preset=td3", "+experiment=sample_efficiency_report"]))
         assert cfg.train.frames == 100_000 and cfg.agent.critics == 2
+
+
+def test_td3_obs_norm_is_td3_with_observation_normalisation_and_nothing_else():
+    """preset=td3_obs_norm (issue 31's frozen preset) is preset=td3 plus network.obs_norm: one key."""
+    td3, new = _flat(compose(["preset=td3"])), _flat(compose(["preset=td3_obs_norm"]))
+    assert set(new) == set(td3)
+    assert {k: new[k] for k in new if new[k] != td3[k]} == {"network.obs_norm": True}
