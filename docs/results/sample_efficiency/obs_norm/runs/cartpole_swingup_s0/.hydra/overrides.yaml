@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- seed=0
+- +experiment=sample_efficiency_dev
+- network.obs_norm=True

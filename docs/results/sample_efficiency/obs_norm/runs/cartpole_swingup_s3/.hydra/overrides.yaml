@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- seed=3
+- +experiment=sample_efficiency_dev
+- network.obs_norm=True

@@ -1,0 +1,5 @@
+- env=cheetah_run
+- seed=1
+- +experiment=sample_efficiency_dev
+- network.obs_norm=True
+- agent.huber=1
