@@ -37,9 +37,12 @@ FIRST_REPORTED_SEED = 100
 
 
 def collect(roots: list[Path], dest: Path) -> None:
-    """Export every run under roots to dest/<preset>/<task>_s<seed>."""
+    """Export every finished run under roots to dest/<preset>/<task>_s<seed>."""
     for root in roots:
         for run in find_runs(root):
+            if run.status != "done":
+                print(f"not finished, left out: {run.path} ({run.status})")
+                continue
             seed = int(run.config.seed)
             if seed < FIRST_REPORTED_SEED:
                 raise SystemExit(
