@@ -141,6 +141,10 @@ def main() -> None:
     overall = [r for r in pairs if ", " in r["tasks"]] or pairs[:1]
     result = rows(dest, args.new, args.base, per_task)
     text = table(result, args.new, args.base)
+    fewest = min((len(r["seeds"]) for r in result), default=0)
+    if overall and fewest < 3:  # across tasks each keeps the fewest runs any has (stats.md)
+        text += f"\n\nP({args.new} > {args.base}) over all tasks: not given while a task has {fewest} seed(s)"
+        overall = []
     if overall:
         o = overall[0]
         interval = f"{o['p']:.2f} [{o['low']:.2f}, {o['high']:.2f}]"
