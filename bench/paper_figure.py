@@ -17,17 +17,14 @@ import argparse
 import json
 import subprocess
 import sys
-from importlib import metadata
 from pathlib import Path
 
-from machine import cpu_model
+from machine import run_provenance, versions
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from ddpg_cli.runs import export_runs, find_runs  # noqa: E402
-
-PACKAGES = ("ddpg", "torch", "numpy", "mujoco", "dm-control", "gymnasium", "hydra-core", "rliable")
 
 
 def main() -> None:
@@ -45,31 +42,13 @@ def main() -> None:
     provenance_path = args.out / "provenance.json"
     provenance = json.loads(provenance_path.read_text()) if provenance_path.is_file() else {"runs": {}}
     for run in find_runs(dest):
-        status = (
-            json.loads((run.path / "status.json").read_text()) if (run.path / "status.json").is_file() else {}
-        )
-        provenance["runs"].setdefault(
-            run.path.name,
-            {
-                "status": run.status,
-                "frames": run.frames,
-                "wall_time_s": round(run.wall_time, 1),
-                "cpu": status.get("cpu"),  # the machine it trained on (None: from before status.json said)
-            },
-        )
+        provenance["runs"].setdefault(run.path.name, run_provenance(run))
     machines = provenance.setdefault("machines", [])
-    here = {"cpu": cpu_model(), **{p: _version(p) for p in PACKAGES}, "python": sys.version.split()[0]}
+    here = versions()
     if here not in machines:
         machines.append(here)
     provenance_path.write_text(json.dumps(provenance, indent=1, sort_keys=True) + "\n")
     print(f"wrote {provenance_path}")
-
-
-def _version(package: str) -> str | None:
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return None
 
 
 if __name__ == "__main__":

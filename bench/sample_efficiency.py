@@ -24,16 +24,20 @@ import subprocess
 import sys
 from pathlib import Path
 
-from machine import cpu_model
+from machine import run_provenance, versions
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ddpg_cli.runs import export_runs, find_runs  # noqa: E402
+from ddpg_cli.runs import Run, export_runs, find_runs  # noqa: E402
 
 # issue 31's targets: median final evaluation at 100k frames on the reported seeds (SimbaV2's level)
 TARGETS = {"cartpole_swingup": 863, "reacher_easy": 950, "cheetah_run": 650, "walker_walk": 930}
 FIRST_REPORTED_SEED = 100
+
+
+def _task(run: Run) -> str:
+    return run.task_overrides().get("env", run.task)
 
 
 def collect(roots: list[Path], dest: Path) -> None:
@@ -49,18 +53,17 @@ def collect(roots: list[Path], dest: Path) -> None:
                     f"{run.path}: seed {seed} is a development seed (0-{FIRST_REPORTED_SEED - 1}); "
                     "only reported seeds go in this report"
                 )
-            name = f"{run.task_overrides().get('env', run.task)}_s{seed}"
+            name = f"{_task(run)}_s{seed}"
             export_runs([run.path], dest / str(run.value("preset")), names=[name])
 
 
-def rows(dest: Path, new: str, base: str, improvement: dict[str, dict]) -> list[dict]:
+def rows(runs: list[Run], new: str, base: str, improvement: dict[str, dict]) -> list[dict]:
     finals: dict[str, dict[str, dict[int, float]]] = {}
-    for run in find_runs(dest):
+    for run in runs:
         if run.status == "done" and run.final_eval is not None:
-            task = run.task_overrides().get("env", run.task)
-            finals.setdefault(task, {}).setdefault(str(run.value("preset")), {})[int(run.config.seed)] = (
-                run.final_eval
-            )
+            finals.setdefault(_task(run), {}).setdefault(str(run.value("preset")), {})[
+                int(run.config.seed)
+            ] = run.final_eval
     out = []
     for task in sorted(finals, key=lambda t: (t not in TARGETS, t)):
         by_preset = finals[task]
@@ -139,7 +142,8 @@ def main() -> None:
     pairs = [r for r in stats["improvement"] if (r["a"], r["b"]) == (args.new, args.base)]
     per_task = {r["tasks"]: r for r in pairs if ", " not in r["tasks"]}
     overall = [r for r in pairs if ", " in r["tasks"]] or pairs[:1]
-    result = rows(dest, args.new, args.base, per_task)
+    exported = find_runs(dest)
+    result = rows(exported, args.new, args.base, per_task)
     text = table(result, args.new, args.base)
     fewest = min((len(r["seeds"]) for r in result), default=0)
     if overall and fewest < 3:  # across tasks each keeps the fewest runs any has (stats.md)
@@ -151,19 +155,7 @@ def main() -> None:
         text += f"\n\nP({args.new} > {args.base}) over {o['tasks']}: {interval}"
     print(text)
     (args.out / "table.md").write_text(text + "\n")
-    runs = {}
-    for run in find_runs(dest):
-        status = (
-            json.loads((run.path / "status.json").read_text()) if (run.path / "status.json").is_file() else {}
-        )
-        runs[str(run.path.relative_to(dest))] = {
-            "status": run.status,
-            "frames": run.frames,
-            "wall_time_s": round(run.wall_time, 1),
-            "cpu": status.get("cpu"),
-        }
-    from paper_figure import PACKAGES, _version
-
+    runs = {str(run.path.relative_to(dest)): run_provenance(run) for run in exported}
     (args.out / "results.json").write_text(
         json.dumps(
             {
@@ -172,7 +164,7 @@ def main() -> None:
                 "rows": result,
                 "overall": overall[0] if overall else None,
                 "runs": runs,
-                "exported_on": {"cpu": cpu_model(), **{p: _version(p) for p in PACKAGES}},
+                "exported_on": versions(),
             },
             indent=1,
         )
