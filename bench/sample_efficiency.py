@@ -140,8 +140,9 @@ def main() -> None:
     )
     stats = json.loads((args.out / "stats.json").read_text())
     pairs = [r for r in stats["improvement"] if (r["a"], r["b"]) == (args.new, args.base)]
-    per_task = {r["tasks"]: r for r in pairs if ", " not in r["tasks"]}
-    overall = [r for r in pairs if ", " in r["tasks"]] or pairs[:1]
+    overall = [r for r in pairs if r["over"] == "all"]
+    # one row per task; with a single common task the row over all of them is that task's
+    per_task = {r["tasks"]: r for r in pairs if r["over"] == "task" or len(pairs) == 1}
     exported = find_runs(dest)
     result = rows(exported, args.new, args.base, per_task)
     text = table(result, args.new, args.base)

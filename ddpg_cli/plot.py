@@ -306,13 +306,23 @@ def statistics_rows(
         common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
         if not common:
             continue
-        # over the tasks both have, then (where that is more than one) on each of them
-        for tasks in [common] + ([[t] for t in common] if len(common) > 1 else []):
+        # over the tasks both have ("over": "all"), then, where that is more than one, on each
+        # ("over": "task"), so readers of stats.json need not parse the task list
+        each = [("task", [t]) for t in common] if len(common) > 1 else []
+        for over, tasks in [("all", common)] + each:
             x = stats.complete([norm[a][t] for t in tasks])
             y = stats.complete([norm[b][t] for t in tasks])
             point, low, high = stats.improvement_ci(x, y, reps=reps)
             improvement.append(
-                {"a": a, "b": b, "tasks": ", ".join(tasks), "p": point, "low": low, "high": high}
+                {
+                    "a": a,
+                    "b": b,
+                    "over": over,
+                    "tasks": ", ".join(tasks),
+                    "p": point,
+                    "low": low,
+                    "high": high,
+                }
             )
     return {"per_task": per_task, "overall": overall, "improvement": improvement}
 

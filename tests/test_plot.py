@@ -218,5 +218,6 @@ def test_probability_of_improvement_is_given_over_the_tasks_and_on_each():
     rows = {r["tasks"]: r for r in statistics_rows({}, norm, [("A", "B")], reps=50)["improvement"]}
     assert set(rows) == {"t1, t2", "t1", "t2"}
     assert rows["t1"]["p"] == 1.0 and rows["t2"]["p"] == 0.0 and rows["t1, t2"]["p"] == 0.5
+    assert [rows[t]["over"] for t in ("t1, t2", "t1", "t2")] == ["all", "task", "task"]
     single = statistics_rows({}, {"A": {"t1": [0.9, 0.8]}, "B": {"t1": [0.5, 0.4]}}, [("A", "B")], reps=50)
-    assert [r["tasks"] for r in single["improvement"]] == ["t1"]
+    assert [(r["tasks"], r["over"]) for r in single["improvement"]] == [("t1", "all")]
