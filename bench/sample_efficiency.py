@@ -59,8 +59,10 @@ def collect(roots: list[Path], dest: Path) -> None:
 
 def rows(runs: list[Run], new: str, base: str, improvement: dict[str, dict]) -> list[dict]:
     finals: dict[str, dict[str, dict[int, float]]] = {}
+    env_id: dict[str, str] = {}  # the plot's (and stats.json's) name for a task: its env.id
     for run in runs:
         if run.status == "done" and run.final_eval is not None:
+            env_id[_task(run)] = run.task
             finals.setdefault(_task(run), {}).setdefault(str(run.value("preset")), {})[
                 int(run.config.seed)
             ] = run.final_eval
@@ -70,7 +72,7 @@ def rows(runs: list[Run], new: str, base: str, improvement: dict[str, dict]) -> 
         seeds = sorted(set(by_preset.get(new, {})) & set(by_preset.get(base, {})))
         med = {p: statistics.median(by_preset[p][s] for s in seeds) if seeds else None for p in (new, base)}
         target = TARGETS.get(task, med[base])
-        p = improvement.get(task.replace("_", "-"))
+        p = improvement.get(env_id[task])
         out.append(
             {
                 "task": task,

@@ -1,0 +1,5 @@
+- env=ball_in_cup_catch
+- seed=100
+- +experiment=sample_efficiency_report
+- threads=1
+- preset=td3
