@@ -1,0 +1,5 @@
+- env=reacher_easy
+- seed=100
+- +experiment=sample_efficiency_report
+- threads=1
+- preset=td3

@@ -1,0 +1,5 @@
+- env=walker_walk
+- seed=103
+- +experiment=sample_efficiency_report
+- threads=1
+- preset=td3

@@ -1,0 +1,5 @@
+- env=cartpole_swingup
+- seed=101
+- +experiment=sample_efficiency_report
+- threads=1
+- preset=td3_obs_norm
