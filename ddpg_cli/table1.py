@@ -46,7 +46,13 @@ def applies(groups: set[str]) -> bool:
     return "target_bn" in groups and bool(groups & {"dpg_bn", "pixels", "target", "dpg"})
 
 
-def verdict(low: float, high: float) -> str:
+# fewer runs a task than this and a bootstrap interval says next to nothing (plot.thin_intervals)
+MIN_RUNS = 3
+
+
+def verdict(low: float, high: float, runs: int = MIN_RUNS) -> str:
+    if runs < MIN_RUNS:
+        return f"too few runs ({runs} per task)"
     if low > 0.5:
         return "holds"
     if high < 0.5:
@@ -128,8 +134,11 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
             common = [t for t in s.tasks if s.finals(t, a) and s.finals(t, b)]
             if not common:
                 continue
+            # over all tasks: those where both have MIN_RUNS runs, while any has (the across-task
+            # matrix keeps the fewest runs a task has, so one thin task would thin them all)
+            full = [t for t in common if min(len(s.finals(t, a)), len(s.finals(t, b))) >= MIN_RUNS]
             for where in [ALL, *common] if len(common) > 1 else common:
-                tasks = common if where == ALL else [where]
+                tasks = (full or common) if where == ALL else [where]
                 x = stats.complete([s.finals(t, a) for t in tasks])
                 y = stats.complete([s.finals(t, b) for t in tasks])
                 p, low, high = stats.improvement_ci(x, y, reps)
@@ -145,7 +154,7 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
                         "low": low,
                         "high": high,
                         "runs": min(x.shape[0], y.shape[0]),
-                        "verdict": verdict(low, high),
+                        "verdict": verdict(low, high, min(x.shape[0], y.shape[0])),
                     }
                 )
     return out

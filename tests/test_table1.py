@@ -85,7 +85,7 @@ def test_claims_are_the_pairwise_probabilities_per_task_and_over_all(written):
         p = np.mean([(xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y])
         (row,) = [r for r in data["claims"] if (r["a"], r["b"], r["where"]) == (a, b, "cartpole-balance")]
         assert row["p"] == pytest.approx(p)
-        assert row["verdict"] == table1.verdict(row["low"], row["high"])
+        assert row["verdict"] == table1.verdict(row["low"], row["high"], row["runs"])
     overall = [r for r in data["claims"] if r["where"] == table1.ALL]
     assert {(r["a"], r["b"]) for r in overall} == {
         ("target_bn", "dpg_bn"),
@@ -118,3 +118,10 @@ def test_pixels_are_compared_at_the_frames_both_reached(written):
 def test_only_the_paper_variants_get_a_table():
     assert table1.applies({"target_bn", "dpg_bn"}) and table1.applies({"target_bn", "pixels"})
     assert not table1.applies({"target_bn"}) and not table1.applies({"ou", "gaussian"})
+
+
+def test_a_verdict_on_fewer_than_three_runs_a_task_is_no_verdict():
+    """A one-run interval is a point ([0.67, 0.67]): it must not read as "holds"."""
+    assert table1.verdict(0.67, 0.67, runs=1) == "too few runs (1 per task)"
+    assert table1.verdict(0.6, 0.9, runs=3) == "holds"
+    assert table1.verdict(0.1, 0.4, runs=3).startswith("reversed")
