@@ -12,7 +12,9 @@ final normalised scores with intervals: (a) target networks beat none (target_bn
 target over dpg), (b) batch norm helps (target_bn over target, dpg_bn over dpg); and (c)
 pixels as a fraction of low-dim: IQM(pixels) / IQM(target_bn), both at the last frame count
 both have (pixel runs may be shorter), with the ratio's interval. A claim holds when P's
-interval lies above 0.5, is reversed when it lies below, and is not shown otherwise.
+interval lies above 0.5, is reversed when it lies below, and is not shown otherwise; a cell
+with fewer than 3 runs a task gives no verdict, and "all tasks" means those where both
+variants have 3 runs (while any has).
 """
 
 from __future__ import annotations
@@ -271,7 +273,8 @@ def write(
     (out_dir / "verdicts.md").write_text(
         "# The paper's claims\n\nP(A > B): the probability that a run of A ends above a run of B "
         "(final normalised score), averaged over the tasks named; 95% stratified bootstrap "
-        "interval. A claim holds when the interval lies above 0.5.\n\n"
+        "interval. A claim holds when the interval lies above 0.5; fewer than 3 runs a task give "
+        "no verdict, and all tasks are those where both have 3 runs.\n\n"
         + "\n".join(verdict_markdown(claims, pixels))
         + "\n"
     )
