@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from ddpg_cli.runs import Run, export_runs, find_runs  # noqa: E402
+from ddpg_cli.stats import MIN_RUNS  # noqa: E402
 
 # issue 31's targets: median final evaluation at 100k frames on the reported seeds (SimbaV2's level)
 TARGETS = {"cartpole_swingup": 863, "reacher_easy": 950, "cheetah_run": 650, "walker_walk": 930}
@@ -62,10 +63,11 @@ def rows(runs: list[Run], new: str, base: str, improvement: dict[str, dict]) -> 
     env_id: dict[str, str] = {}  # the plot's (and stats.json's) name for a task: its env.id
     for run in runs:
         if run.status == "done" and run.final_eval is not None:
-            env_id[_task(run)] = run.task
-            finals.setdefault(_task(run), {}).setdefault(str(run.value("preset")), {})[
-                int(run.config.seed)
-            ] = run.final_eval
+            task = _task(run)
+            env_id[task] = run.task
+            finals.setdefault(task, {}).setdefault(str(run.value("preset")), {})[int(run.config.seed)] = (
+                run.final_eval
+            )
     out = []
     for task in sorted(finals, key=lambda t: (t not in TARGETS, t)):
         by_preset = finals[task]
@@ -149,7 +151,7 @@ def main() -> None:
     result = rows(exported, args.new, args.base, per_task)
     text = table(result, args.new, args.base)
     fewest = min((len(r["seeds"]) for r in result), default=0)
-    if overall and fewest < 3:  # across tasks each keeps the fewest runs any has (stats.md)
+    if overall and fewest < MIN_RUNS:  # across tasks each keeps the fewest runs any has (stats.md)
         text += f"\n\nP({args.new} > {args.base}) over all tasks: not given while a task has {fewest} seed(s)"
         overall = []
     if overall:

@@ -25,6 +25,7 @@ from ddpg_cli import table1
 from ddpg_cli.metrics import console, print_table
 from ddpg_cli.runs import Run, find_runs
 from ddpg_cli.runtime import check_choice
+from ddpg_cli.stats import MIN_RUNS
 
 # Fig. 2: DPG with BN, no target (light grey); target (dark grey); target + BN (green);
 # target from pixels (blue).
@@ -339,7 +340,7 @@ def draw_profiles(norm: dict[str, dict[str, list[float]]], out: Path) -> bool:
     return True
 
 
-def thin_intervals(result: dict[str, list[dict]], least: int = 3) -> list[str]:
+def thin_intervals(result: dict[str, list[dict]], least: int = MIN_RUNS) -> list[str]:
     """The rows of stats.md whose bootstrap rests on fewer than `least` runs (per task, or
     per task across a group's tasks): resampling one or two runs per task gives an interval
     that says next to nothing (docs/results/td3_penalty_size had P = 0.67 [0.67, 0.67])."""

@@ -24,6 +24,10 @@ Scores = np.ndarray  # (runs, tasks)
 REPS = 2000
 """Bootstrap resamples per interval."""
 
+MIN_RUNS = 3
+"""Fewer runs a task than this and a bootstrap interval says next to nothing (plot.thin_intervals
+names such rows; table1 gives them no verdict)."""
+
 
 def missing() -> str | None:
     """None when rliable imports, else the one line to show instead of statistics."""

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ddpg_cli.runs import Run
+from ddpg_cli.stats import MIN_RUNS
 
 # The paper's Table 1 "av" values (random 0, planner 1) for the tasks this project stands
 # in for them: (the paper's task, lowd, cntrl, pix). Tasks it has no value for show "-".
@@ -48,11 +49,7 @@ def applies(groups: set[str]) -> bool:
     return "target_bn" in groups and bool(groups & {"dpg_bn", "pixels", "target", "dpg"})
 
 
-# fewer runs a task than this and a bootstrap interval says next to nothing (plot.thin_intervals)
-MIN_RUNS = 3
-
-
-def verdict(low: float, high: float, runs: int = MIN_RUNS) -> str:
+def verdict(low: float, high: float, runs: int) -> str:
     if runs < MIN_RUNS:
         return f"too few runs ({runs} per task)"
     if low > 0.5:
@@ -144,6 +141,7 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
                 x = stats.complete([s.finals(t, a) for t in tasks])
                 y = stats.complete([s.finals(t, b) for t in tasks])
                 p, low, high = stats.improvement_ci(x, y, reps)
+                runs = min(x.shape[0], y.shape[0])
                 out.append(
                     {
                         "claim": key,
@@ -155,8 +153,8 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
                         "p": p,
                         "low": low,
                         "high": high,
-                        "runs": min(x.shape[0], y.shape[0]),
-                        "verdict": verdict(low, high, min(x.shape[0], y.shape[0])),
+                        "runs": runs,
+                        "verdict": verdict(low, high, runs),
                     }
                 )
     return out
