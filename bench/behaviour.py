@@ -7,16 +7,19 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
 - pixels: variant=pixels on cartpole_balance (the conv networks, the autograd update, the
   frame replay and the render-once action repeat), 2000 frames: two episodes.
 
-    .venv/bin/python bench/behaviour.py --write   # record bench/results/behaviour.json
+    .venv/bin/python bench/behaviour.py --write   # record this CPU's bench/results/behaviour*.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
     .venv/bin/python bench/behaviour.py --only pixels --write   # record one run, keep the rest
 
 The record names the machine it was made on (CPU, torch): float rounding can differ
 between CPUs, so a difference on another CPU is not by itself a change of behaviour; re-record
-the reference there from the commit before the change. The record keeps each run's rows
-(without the timing columns), so a difference is shown as the first row that differs. Rows
-are read by column name into one fixed order, so renamed columns compare as the same (`step`
-is `frame`; an eval row's episode count, once in `length`, is `episodes`).
+the reference there from the commit before the change. Each CPU keeps its own record
+(bench/results/behaviour.json, or behaviour_<vendor>.json once that is another CPU's, e.g.
+behaviour_intel.json): a comparison, and `--write`, use the record made on this machine.
+The record keeps each run's rows (without the timing columns), so a difference is shown as
+the first row that differs. Rows are read by column name into one fixed order, so renamed
+columns compare as the same (`step` is `frame`; an eval row's episode count, once in
+`length`, is `episodes`).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import argparse
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -34,6 +38,7 @@ from machine import cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "bench" / "results" / "behaviour.json"
+"""The first CPU's record; another CPU's is behaviour_<vendor>.json beside it (record_for)."""
 FIELDS = ("frame", "kind", "episode", "episodes", "return", "length", "critic_loss", "actor_loss", "q_mean")
 """What is compared, in this order (wall_time and sps left out)."""
 COMMON = ["logger.progress=false", "logger.tensorboard=false", "eval.episodes=2", "seed=3"]
@@ -83,15 +88,31 @@ def machine() -> dict[str, str]:
     return {"cpu": cpu_model(), "torch": torch.__version__}
 
 
+def record_for(here: dict[str, str]) -> Path:
+    """The record made on this machine, or where to make it: behaviour.json unless that is
+    another machine's, then behaviour_<vendor>.json (the CPU model's first word)."""
+    for path in sorted(RECORD.parent.glob("behaviour*.json")):
+        if json.loads(path.read_text()).get("machine") == here:
+            return path
+    if not RECORD.is_file():
+        return RECORD
+    vendor = re.sub(r"\(.*?\)|[^a-z0-9]", "", here["cpu"].split()[0].lower()) or "other"
+    return RECORD.with_name(f"behaviour_{vendor}.json")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", action="store_true", help="record instead of compare")
-    parser.add_argument("--record", type=Path, default=RECORD)
+    parser.add_argument("--record", type=Path, help="default: the record made on this machine (record_for)")
     parser.add_argument("--only", nargs="+", choices=list(CONFIGS), default=list(CONFIGS))
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         got = {name: rows_of(name, CONFIGS[name], Path(tmp)) for name in args.only}
     here = machine()
+    if args.record is None:
+        args.record = record_for(here)
+        if not args.write and not args.record.is_file():
+            args.record = RECORD  # no record from this machine: compare with the first CPU's
     if args.write:
         args.record.parent.mkdir(parents=True, exist_ok=True)
         kept = {}
