@@ -19,7 +19,10 @@ The profile (this checkout, in-process, one thread): one update of the conv netw
 batch 16 (median ms, and its top operators by self time from torch.profiler), its FLOPs
 (torch's FlopCounterMode) against the rate the first conv layer alone reaches (the update's
 floor at that rate), acting on one observation, one 64x64 render and one physics frame.
-Writes bench/results/pixels.json; `--profile-only` redoes only the profile of OUT.
+Where the CPU has bf16 units (AMX, AVX512-BF16), the same update under bf16 autocast,
+alternating with fp32 (the project has no bf16 conv path: this measures what one would buy).
+Writes bench/results/pixels.json; `--profile-only` redoes only the profile of OUT (a new
+file if OUT does not exist).
 """
 
 from __future__ import annotations
@@ -66,6 +69,7 @@ def profile() -> dict:
     from torch.profiler import profile as torch_profile
 
     from ddpg_cli.agent.ddpg import build_agent
+    from ddpg_cli.agent.update import bf16_units
     from ddpg_cli.cli import conf_dir
     from ddpg_cli.config import register, typed
     from ddpg_cli.envs import make_env
@@ -96,6 +100,23 @@ def profile() -> dict:
     ]
     i = iter(range(10**9))
     out = {"update_ms": median_ms(lambda: agent.update(batches[next(i) % 4]), 40)}
+    units = bf16_units()
+    if units:  # what bf16 autocast would buy the conv update (not a path the project has)
+
+        def update_bf16() -> None:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                agent.update(batches[next(i) % 4])
+
+        fp32, bf16 = [], []
+        for _ in range(3):  # alternating, so a drifting machine moves both
+            fp32.append(median_ms(lambda: agent.update(batches[next(i) % 4]), 20))
+            bf16.append(median_ms(update_bf16, 20))
+        out["bf16_autocast"] = {
+            "units": units,
+            "update_ms_fp32": fp32,
+            "update_ms_bf16": bf16,
+            "speedup": statistics.median(a / b for a, b in zip(fp32, bf16, strict=True)),
+        }
     from torch.utils.flop_counter import FlopCounterMode
 
     with FlopCounterMode(display=False) as flops:
@@ -150,7 +171,12 @@ def main() -> None:
     import torch
 
     if args.profile_only:
-        out = json.loads(args.out.read_text())
+        out = json.loads(args.out.read_text()) if args.out.is_file() else {}
+        here = {"cpu": cpu_model(), "torch": torch.__version__}
+        if out.get("machine", here) != here:
+            out["profile_machine"] = here
+        else:
+            out["machine"] = here
         out["profile"] = profile()
         args.out.write_text(json.dumps(out, indent=2) + "\n")
         print(json.dumps(out["profile"], indent=1))
