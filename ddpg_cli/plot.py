@@ -260,13 +260,13 @@ def normalised_scores(table, randoms: dict[str, float]) -> dict[str, dict[str, l
 
 
 def group_scores(norm: dict[str, dict[str, list[float]]]) -> dict[str, tuple[list[str], np.ndarray]]:
-    """group -> (its tasks, the (runs, tasks) matrix of its normalised scores, each task cut to
-    the fewest runs any of them has)."""
+    """group -> (its tasks, the (runs, tasks) matrix of its normalised scores): the tasks with
+    enough runs while any has them (stats.sampled), each cut to the fewest runs of those."""
     from ddpg_cli import stats
 
     out = {}
     for group in _order(list(norm)):
-        tasks = sorted(norm[group])
+        tasks = stats.sampled({t: len(norm[group][t]) for t in sorted(norm[group])})
         out[group] = (tasks, stats.complete([norm[group][t] for t in tasks]))
     return out
 
@@ -307,10 +307,12 @@ def statistics_rows(
         common = sorted(set(norm.get(a, {})) & set(norm.get(b, {})))
         if not common:
             continue
-        # over the tasks both have ("over": "all"), then, where that is more than one, on each
-        # ("over": "task"), so readers of stats.json need not parse the task list
+        # over the tasks both have ("over": "all"; those with enough runs, stats.sampled), then,
+        # where that is more than one, on each ("over": "task"), so readers of stats.json need
+        # not parse the task list
+        every = stats.sampled({t: min(len(norm[a][t]), len(norm[b][t])) for t in common})
         each = [("task", [t]) for t in common] if len(common) > 1 else []
-        for over, tasks in [("all", common)] + each:
+        for over, tasks in [("all", every)] + each:
             x = stats.complete([norm[a][t] for t in tasks])
             y = stats.complete([norm[b][t] for t in tasks])
             point, low, high = stats.improvement_ci(x, y, reps=reps)
@@ -330,7 +332,7 @@ def statistics_rows(
 
 def draw_profiles(norm: dict[str, dict[str, list[float]]], out: Path) -> bool:
     """profile.png: rliable performance profiles of each group's normalised final scores
-    (its tasks with the fewest runs any of them has); False when no group has a score."""
+    (group_scores: its tasks with enough runs); False when no group has a score."""
     from ddpg_cli import stats
 
     scores = {g: m for g, (_, m) in group_scores(norm).items() if m.size}
@@ -397,8 +399,9 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path, thin: list[st
     lines += [
         "",
         "IQM: mean of the middle 50% of the scores. Normalised score: "
-        "(R - R_random) / (R_max - R_random), as in scores.md. Across tasks, each task "
-        "keeps the fewest runs any of them has (the bootstrap needs a full matrix). "
+        "(R - R_random) / (R_max - R_random), as in scores.md. Across tasks: the tasks with "
+        f"{MIN_RUNS} or more runs while any has them (named in the rows), each cut to the fewest "
+        "runs of those (the bootstrap needs a full matrix). "
         "profile.png: the fraction of runs above each normalised score.",
     ]
     if thin:

@@ -26,7 +26,8 @@ REPS = 2000
 
 MIN_RUNS = 3
 """Fewer runs a task than this and a bootstrap interval says next to nothing (plot.thin_intervals
-names such rows; table1 gives them no verdict)."""
+names such rows; table1 gives them no verdict; sampled() leaves such tasks out of a matrix
+across tasks while others have enough)."""
 
 
 def missing() -> str | None:
@@ -36,6 +37,15 @@ def missing() -> str | None:
     except ImportError as err:
         return f"aggregate statistics need rliable ({err}): pip install 'ddpg[stats]'"
     return None
+
+
+def sampled(runs: dict[str, int]) -> list[str]:
+    """Of tasks and their run counts, those an across-task matrix should hold: the tasks with
+    MIN_RUNS runs or more, while any has that many (complete() cuts every task to the fewest
+    runs any has, so one thin task would thin them all); every task otherwise (the matrix is
+    then thin, which plot.thin_intervals and table1's verdicts say)."""
+    full = [task for task, n in runs.items() if n >= MIN_RUNS]
+    return full or list(runs)
 
 
 def complete(columns: Sequence[Sequence[float]]) -> Scores:

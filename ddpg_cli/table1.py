@@ -133,11 +133,10 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
             common = [t for t in s.tasks if s.finals(t, a) and s.finals(t, b)]
             if not common:
                 continue
-            # over all tasks: those where both have MIN_RUNS runs, while any has (the across-task
-            # matrix keeps the fewest runs a task has, so one thin task would thin them all)
-            full = [t for t in common if min(len(s.finals(t, a)), len(s.finals(t, b))) >= MIN_RUNS]
+            # over all tasks: those where both have enough runs, while any has (stats.sampled)
+            every = stats.sampled({t: min(len(s.finals(t, a)), len(s.finals(t, b))) for t in common})
             for where in [ALL, *common] if len(common) > 1 else common:
-                tasks = (full or common) if where == ALL else [where]
+                tasks = every if where == ALL else [where]
                 x = stats.complete([s.finals(t, a) for t in tasks])
                 y = stats.complete([s.finals(t, b) for t in tasks])
                 p, low, high = stats.improvement_ci(x, y, reps)
@@ -170,8 +169,11 @@ def pixel_rows(s: Scores, reps: int) -> list[dict]:
         if all(both):
             frames[task] = min(r.evals[-1][0] for runs in both for r in runs)
     out = []
+    every = stats.sampled(
+        {t: min(len(s.finals(t, "pixels", f)), len(s.finals(t, "target_bn", f))) for t, f in frames.items()}
+    )
     for where in [ALL, *frames] if len(frames) > 1 else list(frames):
-        tasks = list(frames) if where == ALL else [where]
+        tasks = every if where == ALL else [where]
         px = stats.complete([s.finals(t, "pixels", frames[t]) for t in tasks])
         ld = stats.complete([s.finals(t, "target_bn", frames[t]) for t in tasks])
         ild = stats.iqm(ld)

@@ -221,3 +221,28 @@ def test_probability_of_improvement_is_given_over_the_tasks_and_on_each():
     assert [rows[t]["over"] for t in ("t1, t2", "t1", "t2")] == ["all", "task", "task"]
     single = statistics_rows({}, {"A": {"t1": [0.9, 0.8]}, "B": {"t1": [0.5, 0.4]}}, [("A", "B")], reps=50)
     assert [(r["tasks"], r["over"]) for r in single["improvement"]] == [("t1", "all")]
+
+
+def test_a_task_with_too_few_runs_leaves_the_rows_across_tasks():
+    """A task with one run would cut every task of an across-task row to one run (an interval
+    of a point: P = 0.67 [0.67, 0.67]); while other tasks have 3, the rows leave it out and name
+    the tasks they hold; on its own it keeps its per-task rows."""
+    pytest.importorskip("rliable")
+    from ddpg_cli.plot import statistics_rows, thin_intervals
+
+    norm = {
+        "A": {"t1": [0.9, 0.8, 0.85], "t2": [0.1, 0.7, 0.4], "t3": [0.5]},
+        "B": {"t1": [0.5, 0.4, 0.45], "t2": [0.6, 0.2, 0.3], "t3": [0.2]},
+    }
+    result = statistics_rows({}, norm, [("A", "B")], reps=50)
+    assert [(r["group"], r["tasks"], r["runs"]) for r in result["overall"]] == [
+        ("A", "t1, t2", 3),
+        ("B", "t1, t2", 3),
+    ]
+    over = {r["over"]: r for r in result["improvement"] if r["over"] == "all"}["all"]
+    assert over["tasks"] == "t1, t2" and over["low"] < over["high"]
+    assert sorted(r["tasks"] for r in result["improvement"] if r["over"] == "task") == ["t1", "t2", "t3"]
+    assert thin_intervals(result) == []  # per-task rows of t3 are not in `table`: none thin here
+    only_thin = statistics_rows({}, {"A": {"t1": [0.9], "t2": [0.1]}}, [], reps=50)
+    assert [(r["tasks"], r["runs"]) for r in only_thin["overall"]] == [("t1, t2", 1)]
+    assert thin_intervals(only_thin) == ["A across t1, t2 (1 per task)"]

@@ -26,6 +26,13 @@ def test_uneven_runs_are_cut_to_the_fewest_any_task_has():
     assert stats.complete([[4.0, 5.0]]).shape == (2, 1)
 
 
+def test_sampled_keeps_the_tasks_with_enough_runs_while_any_has_them():
+    assert stats.MIN_RUNS == 3
+    assert stats.sampled({"a": 3, "b": 1, "c": 5}) == ["a", "c"]
+    assert stats.sampled({"a": 2, "b": 1}) == ["a", "b"]  # none has enough: all, and thin
+    assert stats.sampled({}) == []
+
+
 def test_probability_of_improvement_is_the_normalised_mann_whitney_u():
     rng = np.random.default_rng(1)
     x, y = rng.normal(0.3, 1, size=(6, 2)), rng.normal(0, 1, size=(5, 2))
