@@ -14,7 +14,8 @@ pixels as a fraction of low-dim: IQM(pixels) / IQM(target_bn), both at the last 
 both have (pixel runs may be shorter), with the ratio's interval. A claim holds when P's
 interval lies above 0.5, is reversed when it lies below, and is not shown otherwise; a cell
 with fewer than 3 runs a task gives no verdict, and "all tasks" means those where both
-variants have 3 runs (while any has).
+variants have 3 runs (while any has). A per-task verdict where neither variant's IQM interval
+lies above the random level says so ("neither above random"): P then compares noise.
 """
 
 from __future__ import annotations
@@ -141,6 +142,14 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
                 y = stats.complete([s.finals(t, b) for t in tasks])
                 p, low, high = stats.improvement_ci(x, y, reps)
                 runs = min(x.shape[0], y.shape[0])
+                # on one task: whether each group's IQM interval lies above random; a P
+                # between two groups that both stay at the random level compares noise
+                learnt = (
+                    None if where == ALL else {g: stats.iqm_ci(m, reps)[1] > 0 for g, m in ((a, x), (b, y))}
+                )
+                said = verdict(low, high, runs)
+                if learnt is not None and not any(learnt.values()):
+                    said += "; neither above random"
                 out.append(
                     {
                         "claim": key,
@@ -153,7 +162,8 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
                         "low": low,
                         "high": high,
                         "runs": runs,
-                        "verdict": verdict(low, high, runs),
+                        "above_random": learnt,
+                        "verdict": said,
                     }
                 )
     return out
@@ -274,7 +284,8 @@ def write(
         "# The paper's claims\n\nP(A > B): the probability that a run of A ends above a run of B "
         "(final normalised score), averaged over the tasks named; 95% stratified bootstrap "
         "interval. A claim holds when the interval lies above 0.5; fewer than 3 runs a task give "
-        "no verdict, and all tasks are those where both have 3 runs.\n\n"
+        'no verdict, and all tasks are those where both have 3 runs. On one task, "neither above '
+        "random\": neither group's IQM interval lies above the random level, so P compares noise.\n\n"
         + "\n".join(verdict_markdown(claims, pixels))
         + "\n"
     )

@@ -125,3 +125,40 @@ def test_a_verdict_on_fewer_than_three_runs_a_task_is_no_verdict():
     assert table1.verdict(0.67, 0.67, runs=1) == "too few runs (1 per task)"
     assert table1.verdict(0.6, 0.9, runs=3) == "holds"
     assert table1.verdict(0.1, 0.4, runs=3).startswith("reversed")
+
+
+class _Finals:
+    """What claim_rows reads of Scores: its tasks and each group's normalised finals."""
+
+    def __init__(self, finals: dict[str, dict[str, list[float]]]):
+        self.tasks, self._finals = sorted(finals), finals
+
+    def finals(self, task: str, group: str) -> list[float]:
+        return self._finals[task].get(group, [])
+
+
+def test_a_verdict_between_two_groups_at_the_random_level_says_so():
+    """hopper_stand at 300k frames: every variant within 0.03 of random, and P still reads
+    "holds" or "reversed"; the verdict must say that it compares noise."""
+    pytest.importorskip("rliable")
+    noise = [-0.002, 0.0, 0.001]
+    s = _Finals(
+        {
+            "flat": {"target_bn": [0.02, 0.01, 0.03], "dpg_bn": noise, "target": noise, "dpg": noise},
+            "learnt": {
+                "target_bn": [0.8, 0.9, 0.85],
+                "dpg_bn": noise,
+                "target": [0.5, 0.6, 0.4],
+                "dpg": noise,
+            },
+        }
+    )
+    rows = {(r["a"], r["b"], r["where"]): r for r in table1.claim_rows(s, reps=50)}
+    both_flat = rows[("target", "dpg", "flat")]
+    assert both_flat["above_random"] == {"target": False, "dpg": False}
+    assert both_flat["verdict"].endswith("; neither above random")
+    one_learnt = rows[("target_bn", "dpg_bn", "learnt")]
+    assert one_learnt["above_random"] == {"target_bn": True, "dpg_bn": False}
+    assert one_learnt["verdict"] == "holds"
+    assert rows[("target_bn", "dpg_bn", "flat")]["above_random"]["target_bn"]  # 0.01-0.03 is above
+    assert rows[("target", "dpg", table1.ALL)]["above_random"] is None
