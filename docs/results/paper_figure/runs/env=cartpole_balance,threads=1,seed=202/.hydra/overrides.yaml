@@ -1,0 +1,4 @@
+- env=cartpole_balance
+- seed=202
+- +experiment=paper_figure_pixels
+- threads=1

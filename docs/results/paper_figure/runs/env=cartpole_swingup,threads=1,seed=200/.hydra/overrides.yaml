@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- seed=200
+- +experiment=paper_figure_pixels
+- threads=1
