@@ -118,7 +118,10 @@ def test_every_update_computes_the_reference(update, case, extras):
         torch.manual_seed(1000 + i)
         keys = ("obs", "action", "reward", "next_obs", "terminated")
         ref.update(*(b[k] for k in keys), discount=b.get("discount"), weights=b.get("weights"))
-    assert_same_networks(agent, ref, atol=2e-5)
+    # tau 0.1 without LayerNorm carries float32 rounding furthest: 4.8e-5 in 23 of the actor's
+    # 65536 second-layer weights on the Intel Xeon (AVX-512), for both updates alike; run in
+    # float64 both agree with the reference to 6e-17, so the maths is the same
+    assert_same_networks(agent, ref, atol=1e-4 if case == "td3_no_layernorm_tau" else 2e-5)
 
 
 @pytest.mark.parametrize(
