@@ -106,22 +106,29 @@ def _tiered(update: str, case: str, extras: str):
     [_tiered(u, c, e) for u in ("autograd", "fused") for c in CASES for e in ("plain", "n_step_weighted")],
 )
 def test_every_update_computes_the_reference(update, case, extras):
-    overrides = [*CASES[case], f"agent.update={update}"]
-    if not case.startswith("td3"):
-        overrides.append("agent.tau=0.05")  # targets that move enough to be seen in 24 updates
-    agent = agent_for(*overrides)
-    ref = reference_for(agent, overrides)
-    for i in range(UPDATES):
-        b = batch(i, n_step=extras != "plain", weighted=extras != "plain")
-        torch.manual_seed(1000 + i)  # the target smoothing noise: the same draws on both sides
-        agent.update(b)
-        torch.manual_seed(1000 + i)
-        keys = ("obs", "action", "reward", "next_obs", "terminated")
-        ref.update(*(b[k] for k in keys), discount=b.get("discount"), weights=b.get("weights"))
     # tau 0.1 without LayerNorm carries float32 rounding furthest: 4.8e-5 in 23 of the actor's
-    # 65536 second-layer weights on the Intel Xeon (AVX-512), for both updates alike; run in
-    # float64 both agree with the reference to 6e-17, so the maths is the same
-    assert_same_networks(agent, ref, atol=1e-4 if case == "td3_no_layernorm_tau" else 2e-5)
+    # 65536 second-layer weights on the Intel Xeon (AVX-512), for both updates alike, so this
+    # case compares the maths in float64 (there both agree with the reference to 6e-17)
+    dtype = torch.float64 if case == "td3_no_layernorm_tau" else torch.float32
+    before = torch.get_default_dtype()
+    torch.set_default_dtype(dtype)  # networks, batches and noise alike
+    try:
+        overrides = [*CASES[case], f"agent.update={update}"]
+        if not case.startswith("td3"):
+            overrides.append("agent.tau=0.05")  # targets that move enough to be seen in 24 updates
+        agent = agent_for(*overrides)
+        ref = reference_for(agent, overrides)
+        for i in range(UPDATES):
+            b = batch(i, n_step=extras != "plain", weighted=extras != "plain")
+            torch.manual_seed(1000 + i)  # the target smoothing noise: the same draws on both sides
+            agent.update(b)
+            torch.manual_seed(1000 + i)
+            keys = ("obs", "action", "reward", "next_obs", "terminated")
+            ref.update(*(b[k] for k in keys), discount=b.get("discount"), weights=b.get("weights"))
+        assert next(agent.actor.parameters()).dtype == dtype
+        assert_same_networks(agent, ref, atol=2e-5)
+    finally:
+        torch.set_default_dtype(before)
 
 
 @pytest.mark.parametrize(
