@@ -214,3 +214,8 @@ def test_pixels_train_run(tmp_path):
     assert [(r["frame"], r["kind"]) for r in rows] == [("600", "eval")]  # 200 steps x 3 frames
     ckpt = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
     assert ckpt["obs_shape"] == [9, 64, 64] and ckpt["obs_dtype"] == "uint8"
+    # bench/diagnose_policy.py reads a pixel checkpoint too (scaled frames, the conv actor)
+    from tests.test_bench import diagnose
+
+    out = diagnose(run_dir / "checkpoints" / "last.pt")
+    assert 0.0 <= out["saturated"] <= 1.0 and out["q_range"] >= 0.0
