@@ -182,8 +182,16 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     assert any(isinstance(m, nn.BatchNorm2d) for m in both.critic.modules())
     with pytest.raises(UserError, match="bn_scope=input is for network=mlp"):
         DDPG(cfg.agent, pixel_cfg("network.bn_scope=input").network, (9, 64, 64), 1, torch.device("cpu"))
-    with pytest.raises(UserError, match="network.bn_output is for network=mlp"):
-        DDPG(cfg.agent, pixel_cfg("network.bn_output=true").network, (9, 64, 64), 1, torch.device("cpu"))
+    # none before the actor's tanh unless network.bn_output asks (and the actor has batch norm)
+    assert [type(m).__name__ for m in agent.actor.head][-2:] == ["Linear", "Tanh"]
+    out_bn = DDPG(cfg.agent, pixel_cfg("network.bn_output=true").network, (9, 64, 64), 1, torch.device("cpu"))
+    assert [type(m).__name__ for m in out_bn.actor.head][-3:] == ["Linear", "BatchNorm1d", "Tanh"]
+    assert out_bn.actor.head[-2].num_features == 1
+    pre = out_bn.actor.train().pre_tanh(torch.rand(8, 9, 64, 64))  # centred over the batch
+    assert abs(float(pre.mean())) < 1e-7
+    critic_only = pixel_cfg("network.bn_output=true", "network.bn_scope=critic")
+    no_actor_bn = DDPG(critic_only.agent, critic_only.network, (9, 64, 64), 1, torch.device("cpu"))
+    assert [type(m).__name__ for m in no_actor_bn.actor.head][-2:] == ["Linear", "Tanh"]
     assert hasattr(agent, "critic_target")
     buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3)
     assert isinstance(buf, FrameReplayBuffer) and buf.frames.dtype == np.uint8

@@ -3,12 +3,13 @@
 # at its first fully connected layer. Batch norm goes where network.bn_scope puts it, as for
 # the low-dim networks: with the preset's `actor`, after each conv layer and each hidden fully
 # connected layer of the actor, and nowhere in the critic (the critic's batch norm held the
-# low-dim cartpole tasks back, docs/paper.md "Readings"); not before the actor's tanh (bn_output is
-# the low-dim reading, not measured on pixels). The convolutions run on NHWC memory.
+# low-dim cartpole tasks back, docs/paper.md "Readings"); not before the actor's tanh unless
+# network.bn_output=true (the low-dim reading; off here: the figure's pixel runs ran without it,
+# and it is not measured on pixels). The convolutions run on NHWC memory.
 kind: conv
 filters: 32
 conv_layers: 3
 hidden_sizes: [200, 200]
 batch_norm: true
 final_init: 3.0e-4
-bn_output: false  # mlp only: conv actors have no batch norm before their tanh
+bn_output: false  # true: batch norm before the conv actor's tanh too

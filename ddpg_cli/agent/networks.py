@@ -180,8 +180,9 @@ class ConvEncoder(nn.Module):
 class ConvActor(nn.Module):
     """Pixels -> conv encoder -> fully connected layers -> tanh."""
 
-    def __init__(self, obs_shape, act_dim: int, net_cfg, bn: bool) -> None:
-        """`bn`: batch norm in this network (build_networks reads network.bn_scope)."""
+    def __init__(self, obs_shape, act_dim: int, net_cfg, bn: bool, output_bn: bool = False) -> None:
+        """`bn`: batch norm in this network (build_networks reads network.bn_scope);
+        `output_bn`: before the output tanh too (network.bn_output)."""
         super().__init__()
         self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
         layers: list[nn.Module] = []
@@ -191,7 +192,7 @@ class ConvActor(nn.Module):
             n_in = n_out
         out = nn.Linear(n_in, act_dim)
         final_init_(out, net_cfg.final_init)
-        self.head = nn.Sequential(*layers, out, nn.Tanh())
+        self.head = nn.Sequential(*layers, out, *([nn.BatchNorm1d(act_dim)] if output_bn else []), nn.Tanh())
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(obs))
@@ -348,8 +349,6 @@ def conv_networks(
         raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
     if bn and scope == "input":
         raise UserError("network.bn_scope=input is for network=mlp: conv networks have no state-input layer")
-    if net_cfg.bn_output:
-        raise UserError("network.bn_output is for network=mlp; set network.bn_output=false")
     if net_cfg.critic_layer_norm:
         raise UserError("network.critic_layer_norm is for network=mlp")
     conv_critic = (
@@ -357,7 +356,8 @@ def conv_networks(
         if critics == 1
         else Critics([ConvCritic(obs_shape, act_dim, net_cfg, critic_bn) for _ in range(critics)])
     )
-    conv_actor = ConvActor(obs_shape, act_dim, net_cfg, actor_bn)
+    output_bn = bool(net_cfg.bn_output) and actor_bn
+    conv_actor = ConvActor(obs_shape, act_dim, net_cfg, actor_bn, output_bn=output_bn)
     for net in (conv_actor, conv_critic):
         configure_batch_norm_(net, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
     return conv_actor, conv_critic
