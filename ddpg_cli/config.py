@@ -138,6 +138,11 @@ class BootstrapBN(StrEnum):
     eval = "eval"
 
 
+class PixelObs(StrEnum):
+    repeat = "repeat"
+    stack = "stack"
+
+
 class WandbMode(StrEnum):
     online = "online"
     offline = "offline"
@@ -157,7 +162,14 @@ class EnvConfig:
     pixels: bool = False
     """Observe rendered RGB frames instead of the state vector."""
     frame_stack: int = 3
-    """With pixels: how many consecutive frames make one observation."""
+    """With pixels: how many frames make one observation (their RGB channels stacked)."""
+    pixel_obs: PixelObs = PixelObs.repeat
+    """With pixels, which frames: `repeat` (the paper's) renders every physics frame and
+    observes the last frame_stack of them, so with frame_stack = action_repeat the observation
+    is the renders of one repeated step, 1 physics frame apart; `stack` (DrQ-v2's) renders only
+    the last frame of each agent step and stacks those of the last frame_stack agent steps,
+    action_repeat frames apart, at a third of the rendering. A config stored before this key
+    existed stacked (`stack`)."""
     image_size: int = 64
     """With pixels: frames are image_size x image_size."""
     camera_id: int = 0
@@ -676,8 +688,9 @@ def load_train_config(stored: Any) -> TrainConfig:
     keys it lacks filled with their defaults. What older versions named otherwise is
     carried over: agent.fused / agent.compile become agent.update; a config without
     agent.critic_weight_decay_scope decayed every critic parameter (`all`), one without
-    network.bn_scope had batch norm in the actor and the critic (`all`), and one without
-    network.bn_output had none before the actor's tanh."""
+    network.bn_scope had batch norm in the actor and the critic (`all`), one without
+    network.bn_output had none before the actor's tanh, and one without env.pixel_obs
+    stacked the last frames of agent steps (`stack`)."""
     from omegaconf import OmegaConf
 
     if not isinstance(stored, dict):
@@ -695,6 +708,7 @@ def load_train_config(stored: Any) -> TrainConfig:
     network = data.setdefault("network", {})
     network.setdefault("bn_scope", "all")  # batch norm in both, then
     network.setdefault("bn_output", False)  # and none before the actor's tanh
+    data.setdefault("env", {}).setdefault("pixel_obs", "stack")  # pixels stacked agent steps
     for (group, old), (_, new) in RENAMED.items():
         section = data.get(group)
         if isinstance(section, dict) and old in section:

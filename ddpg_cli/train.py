@@ -32,7 +32,7 @@ from ddpg_cli.agent.ddpg import STATS, build_agent
 from ddpg_cli.agent.noise import make_noise, make_schedule
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import TrainConfig, to_dict
-from ddpg_cli.envs import env_rng_state, make_env, set_env_rng_state
+from ddpg_cli.envs import env_rng_state, make_env, replay_frame_stack, set_env_rng_state
 from ddpg_cli.errors import Diverged, UserError
 from ddpg_cli.metrics import Metrics, console, print_table, progress_bar, summary_table
 from ddpg_cli.rollout import run_episodes
@@ -164,7 +164,7 @@ class Trainer:
             self.act_dim,
             cfg.seed + 2,
             obs_dtype,
-            frame_stack=cfg.env.frame_stack if cfg.env.pixels else None,
+            frame_stack=replay_frame_stack(cfg.env),
             gamma=float(cfg.agent.gamma),
         )
         self.rng = np.random.default_rng(cfg.seed + 3)

@@ -23,7 +23,7 @@ def pixel_cfg(*overrides: str):
 
 
 def test_pixel_observations_are_stacked_uint8_renders():
-    cfg = pixel_cfg("env=cartpole_swingup")
+    cfg = pixel_cfg("env=cartpole_swingup", "env.pixel_obs=stack")
     env = make_env(cfg.env, run_seed=0)
     obs, _ = env.reset()
     assert obs.shape == (9, 64, 64) and obs.dtype == np.uint8
@@ -49,44 +49,122 @@ def test_pixel_action_repeat_is_three_frames():
     assert base.physics.data.time - t0 == pytest.approx(3 * base.control_timestep())
 
 
-def test_action_repeat_renders_only_the_observed_frame_and_the_frames_are_unchanged():
-    """A repeat of 3 renders once (its last frame), and the frames the agent sees are those
-    of dm_control's own env stepped frame by frame and drawn by physics.render after every
-    frame, as before the repeat skipped renders (and the env kept its camera), across an
-    episode end (the last action runs for the one frame left)."""
+def drawn_by_dm_control(task: str, seed: int):
+    """dm_control's own env of `task` at make_env's seed, and a function drawing its current
+    frame with physics.render (CHW), as the project's camera must."""
     from dm_control import suite
 
-    from ddpg_cli.envs.dmc import fast_render_settings, rescale_action
+    from ddpg_cli.envs.dmc import fast_render_settings
 
-    cfg = pixel_cfg("env=cartpole_balance")
-    env = make_env(cfg.env, run_seed=5)
-    dm_env = suite.load("cartpole", "balance", task_kwargs={"random": 5})  # make_env's seed
+    domain, task_name = task.split("-")
+    dm_env = suite.load(domain, task_name, task_kwargs={"random": seed})
     fast_render_settings(dm_env.physics.model)
 
     def drawn():
         return dm_env.physics.render(height=64, width=64, camera_id=0).transpose(2, 0, 1)
 
+    return dm_env, drawn
+
+
+def count_renders(env) -> list[int]:
+    """A one-element counter of the env's renders (reset it by assigning [0] = 0)."""
     base = env.unwrapped
-    renders = 0
-    render_frame = base.render_frame
+    render_frame, counter = base.render_frame, [0]
 
     def counted(*args):
-        nonlocal renders
-        renders += 1
+        counter[0] += 1
         return render_frame(*args)
 
     base.render_frame = counted
+    return counter
+
+
+def test_paper_observation_is_the_three_renders_of_one_repeated_step():
+    """env.pixel_obs=repeat (the pixel variant's default): each agent step renders its 3
+    physics frames and observes them, oldest first; at a reset the first frame fills the
+    stack; the episode's last step runs 1 frame and observes it beside the 2 before it."""
+    from ddpg_cli.envs.dmc import rescale_action
+
+    cfg = pixel_cfg("env=cartpole_balance")
+    assert cfg.env.pixel_obs == "repeat" and cfg.env.frame_stack == cfg.env.action_repeat == 3
+    env = make_env(cfg.env, run_seed=5)
+    dm_env, drawn = drawn_by_dm_control("cartpole-balance", 5)
+    renders = count_renders(env)
+    obs, _ = env.reset()
+    dm_env.reset()
+    np.testing.assert_array_equal(obs, np.concatenate([drawn()] * 3))
+    low, high = dm_env.action_spec().minimum, dm_env.action_spec().maximum
+    rng = np.random.default_rng(0)
+    history = [drawn()] * 3
+    for step in range(334):
+        action = rng.uniform(-1, 1, 1).astype(np.float32)
+        renders[0] = 0
+        obs, reward, terminated, truncated, info = env.step(action)
+        assert renders[0] == info["frames"]
+        total = 0.0
+        for _ in range(info["frames"]):
+            total += dm_env.step(rescale_action(action, low, high)).reward
+            history.append(drawn())
+        assert reward == total
+        if step % 23 == 0 or truncated:
+            np.testing.assert_array_equal(obs, np.concatenate(history[-3:]))
+    assert truncated and info["frames"] == 1
+    assert not np.array_equal(obs[0:3], obs[6:9])  # distinct frames, 1 physics frame apart
+
+
+def test_paper_observation_replay_stores_each_observation_once_and_returns_it():
+    """With pixel_obs=repeat successive observations share no frame: the replay keeps a whole
+    observation a slot (the next one beside it) and gives back exactly what the env gave,
+    across episode ends."""
+    from ddpg_cli.envs import replay_frame_stack
+
+    cfg = pixel_cfg("env=cartpole_swingup", "buffer.capacity=50")
+    assert replay_frame_stack(cfg.env) == 1 and replay_frame_stack(pixel_cfg("env.pixel_obs=stack").env) == 3
+    env = make_env(cfg.env, run_seed=0)
+    buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=replay_frame_stack(cfg.env))
+    assert buf.frames.shape == (50, 9, 64, 64)
+    rng = np.random.default_rng(1)
+    truth = {}
+    obs, _ = env.reset()
+    for _ in range(90):
+        action = rng.uniform(-1, 1, 1).astype(np.float32)
+        next_obs, reward, terminated, _, _ = env.step(action)
+        done = rng.random() < 0.1
+        truth[buf.pos] = (obs, next_obs)
+        buf.add(obs, action, reward, next_obs, terminated, done)
+        obs = env.reset()[0] if done else next_obs
+    batch = buf.sample(64, torch.device("cpu"))
+    idx = buf.sample_indices(64)
+    for i in idx:
+        o, no = truth[int(i)]
+        nxt = np.array([(i + 1) % buf.capacity])
+        np.testing.assert_array_equal(buf._stack(np.array([i]), buf.back[[i]])[0], o)
+        np.testing.assert_array_equal(buf._stack(nxt, buf.back[nxt])[0], no)
+    assert batch["obs"].shape == (64, 9, 64, 64)
+
+
+def test_action_repeat_renders_only_the_observed_frame_and_the_frames_are_unchanged():
+    """With env.pixel_obs=stack a repeat of 3 renders once (its last frame), and the frames
+    the agent sees are those of dm_control's own env stepped frame by frame and drawn by
+    physics.render after every frame, as before the repeat skipped renders (and the env kept
+    its camera), across an episode end (the last action runs for the one frame left)."""
+    from ddpg_cli.envs.dmc import rescale_action
+
+    cfg = pixel_cfg("env=cartpole_balance", "env.pixel_obs=stack")
+    env = make_env(cfg.env, run_seed=5)
+    dm_env, drawn = drawn_by_dm_control("cartpole-balance", 5)
+    renders = count_renders(env)
     rng = np.random.default_rng(0)
     obs, _ = env.reset()
     dm_env.reset()
     np.testing.assert_array_equal(obs[6:9], drawn())
-    assert renders == 1
+    assert renders[0] == 1
     low, high = dm_env.action_spec().minimum, dm_env.action_spec().maximum
     for step in range(334):
         action = rng.uniform(-1, 1, 1).astype(np.float32)
-        renders = 0
+        renders[0] = 0
         obs, reward, terminated, truncated, info = env.step(action)
-        assert renders == 1
+        assert renders[0] == 1
         total = 0.0
         for _ in range(info["frames"]):
             time_step = dm_env.step(rescale_action(action, low, high))
@@ -129,7 +207,7 @@ def test_conv_encoder_computes_the_nchw_convolutions_and_flattens_in_nchw_order(
 
 
 def test_frame_replay_rebuilds_the_env_stacks_across_episodes_and_wrap_around():
-    cfg = pixel_cfg("env=cartpole_swingup")
+    cfg = pixel_cfg("env=cartpole_swingup", "env.pixel_obs=stack")
     env = make_env(cfg.env, run_seed=0)
     rng = np.random.default_rng(0)
     buf = FrameReplayBuffer(60, (9, 64, 64), 1, seed=0, frame_stack=3)
@@ -227,3 +305,12 @@ def test_pixels_train_run(tmp_path):
 
     out = diagnose(run_dir / "checkpoints" / "last.pt")
     assert 0.0 <= out["saturated"] <= 1.0 and out["q_range"] >= 0.0
+
+
+def test_a_config_stored_before_pixel_obs_resumes_stacking_agent_steps():
+    from ddpg_cli.config import load_train_config, to_dict
+
+    stored = to_dict(pixel_cfg())
+    assert load_train_config(stored).env.pixel_obs == "repeat"
+    del stored["env"]["pixel_obs"]
+    assert load_train_config(stored).env.pixel_obs == "stack"

@@ -1,6 +1,8 @@
 # @package _global_
-# Target networks and batch norm, from pixels only (Fig. 2 blue): 64x64 RGB renders,
-# 3 frames stacked (9 channels), action repeat 3, the conv networks, minibatch 16.
+# Target networks and batch norm, from pixels only (Fig. 2 blue): 64x64 RGB renders, action
+# repeat 3, and the paper's observation: the 3 renders of one repeated step (9 channels,
+# 1 physics frame apart; env.pixel_obs=stack is DrQ-v2's, the last frame of 3 agent steps);
+# the conv networks, minibatch 16.
 defaults:
   - override /network: conv
 
@@ -8,6 +10,7 @@ env:
   pixels: true
   action_repeat: 3
   frame_stack: 3
+  pixel_obs: repeat
   image_size: 64
 network:
   batch_norm: true
@@ -15,3 +18,9 @@ agent:
   target_networks: true
   batch_size: 16
   update: autograd  # the fused update is written for MLP networks
+buffer:
+  # The paper's buffer holds 1e6 transitions; at 36,864 bytes an observation (9x64x64) that
+  # is 37 GB. 1M frames at repeat 3 store 335,000 slots (333,334 agent steps and one final
+  # frame an episode), so this capacity evicts nothing in a run of up to 1M frames: the same
+  # replay as 1e6, in 12.5 GB, filled as the run goes.
+  capacity: 340000

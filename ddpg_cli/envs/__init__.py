@@ -10,7 +10,8 @@ from ddpg_cli.envs.factory import (  # noqa: E402
     env_rng_state,
     env_seed,
     make_env,
+    replay_frame_stack,
     set_env_rng_state,
 )
 
-__all__ = ["make_env", "env_seed", "env_rng_state", "set_env_rng_state"]
+__all__ = ["make_env", "env_seed", "env_rng_state", "set_env_rng_state", "replay_frame_stack"]

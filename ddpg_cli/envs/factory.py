@@ -1,4 +1,12 @@
-"""Build the env a config asks for: dm_control or gymnasium, plus action repeat and frame stack."""
+"""Build the env a config asks for: dm_control or gymnasium, plus action repeat and frame stack.
+
+With pixels the order of the two wrappers is the choice `env.pixel_obs` names:
+`repeat` (the paper's) stacks inside the repeat, ActionRepeat(FrameStack(env)), so every
+physics frame is rendered and the observation is the last frame_stack of them (the renders of
+one repeated step when frame_stack = action_repeat); `stack` (DrQ-v2's) stacks outside it,
+FrameStack(ActionRepeat(env)), so only each agent step's last frame is rendered and the
+observation holds the last frames of frame_stack agent steps.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ddpg_cli.config import EnvConfig
+from ddpg_cli.config import EnvConfig, PixelObs
 from ddpg_cli.envs.dmc import DMCEnv, fast_render_settings, rescale_action
 from ddpg_cli.errors import UserError
 
@@ -159,11 +167,24 @@ def make_env(env_cfg: EnvConfig, run_seed: int, evaluation: bool = False) -> gym
         )
     else:
         env = make_gym_env(env_cfg, seed)
+    renders_each_frame = env_cfg.pixels and env_cfg.pixel_obs == PixelObs.repeat
+    if renders_each_frame:
+        env = FrameStack(env, env_cfg.frame_stack)
     if env_cfg.action_repeat > 1:
         env = ActionRepeat(env, env_cfg.action_repeat)
-    if env_cfg.pixels:
+    if env_cfg.pixels and not renders_each_frame:
         env = FrameStack(env, env_cfg.frame_stack)
     return env
+
+
+def replay_frame_stack(env_cfg: EnvConfig) -> int | None:
+    """How many of an observation's frames the pixel replay rebuilds from single stored
+    frames (None: flat states). With `stack` consecutive observations share all but one
+    frame, each stored once; with `repeat` they share none, and a whole observation is one
+    stored frame."""
+    if not env_cfg.pixels:
+        return None
+    return env_cfg.frame_stack if env_cfg.pixel_obs == PixelObs.stack else 1
 
 
 def env_rng_state(env: gym.Env) -> dict:
