@@ -18,13 +18,13 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 from rich.table import Table
 
 from ddpg_cli import table1
 from ddpg_cli.metrics import console, print_table
 from ddpg_cli.runs import Run, find_runs
 from ddpg_cli.runtime import check_choice
+from ddpg_cli.scores import normaliser, random_returns
 from ddpg_cli.stats import MIN_RUNS
 
 # Fig. 2: DPG with BN, no target (light grey); target (dark grey); target + BN (green);
@@ -37,63 +37,12 @@ PAPER_COLOURS = {
     "dpg": "#ff7f0e",
 }
 PAPER_ORDER = ["dpg", "dpg_bn", "target", "target_bn", "pixels"]
-DMC_MAX_RETURN = 1000.0
-# gymnasium tasks whose best possible return is known (Pendulum-v1: every reward is <= 0)
-GYM_MAX_RETURN = {"Pendulum-v1": 0.0}
 # the paper's claims as P(A > B) of final scores, where both groups are present
 PAPER_PAIRS = [("target_bn", "dpg_bn"), ("target", "dpg"), ("target_bn", "target"), ("dpg_bn", "dpg")]
 
 
-def max_return(env) -> float:
-    if env.suite == "dm_control":
-        return DMC_MAX_RETURN
-    return GYM_MAX_RETURN.get(str(env.id), math.nan)
-
-
-def normaliser(env, rand: float):
-    """Table 1's normalisation of a return on env: (R - R_random) / (R_max - R_random), random
-    0 and the best possible return 1; None where the best possible return is unknown."""
-    r_max = max_return(env)
-    if not math.isfinite(r_max):
-        return None
-    return lambda value: (value - rand) / (r_max - rand)
-
-
 def group_key(run: Run, keys: list[str]) -> str:
     return ",".join(f"{k}={run.value(k)}" if len(keys) > 1 else run.value(k) for k in keys)
-
-
-def random_return(env_cfg, episodes: int, seed: int = 0) -> float:
-    """Mean return of uniform random actions in [-1, 1] (state observations)."""
-    from ddpg_cli.config import EnvConfig
-    from ddpg_cli.envs import make_env
-    from ddpg_cli.rollout import run_episodes
-
-    merged = OmegaConf.merge(OmegaConf.structured(EnvConfig), env_cfg, {"pixels": False, "seed": None})
-    cfg = OmegaConf.to_object(merged)
-    assert isinstance(cfg, EnvConfig)
-    env = make_env(cfg, run_seed=seed)
-    rng = np.random.default_rng(seed)
-    shape = env.action_space.shape
-    try:
-        returns = run_episodes(lambda _: rng.uniform(-1, 1, shape).astype(np.float32), env, episodes)
-    finally:
-        env.close()
-    return float(np.mean(returns))
-
-
-def random_returns(runs: list[Run], cache: Path, episodes: int) -> dict[str, float]:
-    cached = json.loads(cache.read_text()) if cache.is_file() else {}
-    out = {}
-    for run in runs:
-        env = run.config.env
-        key = f"{env.suite}:{env.id}:repeat={env.action_repeat}:episodes={episodes}"
-        if key not in cached:
-            with console.status(f"measuring a random policy on {env.id} ({episodes} episodes)"):
-                cached[key] = random_return(env, episodes)
-            cache.write_text(json.dumps(cached, indent=2) + "\n")
-        out[run.task + f":{env.action_repeat}"] = cached[key]
-    return out
 
 
 def curve(runs: list[Run], band: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ DDPG), pix (`pixels`) and cntrl (`dpg_bn`, no target network), "av", the IQM of 
 normalised final scores with rliable's 95% stratified-bootstrap interval, and "best", the
 highest normalised evaluation any run reached; beside them the paper's own value where the
 project has it (PAPER). The paper normalises against a planner, this project against the
-task's best possible return (plot.max_return): random 0 in both.
+task's best possible return (scores.max_return): random 0 in both.
 
 Verdicts (verdicts.md), per task and over all tasks, as probabilities of improvement of
 final normalised scores with intervals: (a) target networks beat none (target_bn over dpg_bn,
@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ddpg_cli.runs import Run
+from ddpg_cli.scores import normaliser
 from ddpg_cli.stats import MIN_RUNS
 
 # The paper's Table 1 "av" values (random 0, planner 1) for the tasks this project stands
@@ -70,7 +71,6 @@ class Scores:
     """Normalised scores of a plot's runs: table[task][group] -> runs, randoms as plot's."""
 
     def __init__(self, table: dict[str, dict[str, list[Run]]], randoms: dict[str, float]):
-        from ddpg_cli.plot import normaliser
 
         self.table, self.tasks = table, sorted(table)
         self._norm = {}

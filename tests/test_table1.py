@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from ddpg_cli import stats, table1
-from ddpg_cli.plot import group_key, random_returns
+from ddpg_cli.plot import group_key
 from ddpg_cli.runs import find_runs
+from ddpg_cli.scores import random_returns
 from tests.conftest import REPO
 
 SMALL = REPO / "docs" / "results" / "paper_variants_small"
