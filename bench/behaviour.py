@@ -5,7 +5,10 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
 - tuned_per_nstep: preset=tuned with buffer=prioritized and 3-step returns on Pendulum-v1;
 - resumed: the paper preset on Pendulum-v1 for 2000 frames, then `resume=` to 4000;
 - pixels: variant=pixels on cartpole_balance (the conv networks, the autograd update, the
-  frame replay and the render-once action repeat), 2000 frames: two episodes.
+  frame replay and the render-once action repeat), 2000 frames: two episodes, with
+  env.pixel_obs=stack, the observation every pixel run had before the paper's became the
+  default (so the record made before it still applies);
+- pixels_repeat: the same with the paper's observation (env.pixel_obs=repeat, the default).
 
     .venv/bin/python bench/behaviour.py --write   # record this CPU's bench/results/behaviour*.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
@@ -54,7 +57,11 @@ CONFIGS: dict[str, list[list[str]]] = {
     ],
     "pixels": [
         ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
-        + ["eval.every=1000", "checkpoint.every=1000"]
+        + ["eval.every=1000", "checkpoint.every=1000", "env.pixel_obs=stack"]
+    ],
+    "pixels_repeat": [
+        ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
+        + ["eval.every=1000", "checkpoint.every=1000", "env.pixel_obs=repeat"]
     ],
 }
 
