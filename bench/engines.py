@@ -34,12 +34,12 @@ def filled(trainer, rng: np.random.Generator, frames: int = 2000) -> None:
     from ddpg_cli.train import EpisodeStats
 
     trainer.episode_now = EpisodeStats.begin(0, len(STATS), trainer.device)
-    obs, _ = trainer.env.reset(seed=0)
+    obs, _ = trainer.collector.env.reset(seed=0)
     for _ in range(frames):
-        a = rng.uniform(-1, 1, trainer.act_dim).astype(np.float32)
-        nxt, r, term, trunc, _ = trainer.env.step(a)
-        trainer.buffer.add(obs, a, r, nxt, term, term or trunc)
-        obs = trainer.env.reset()[0] if term or trunc else nxt
+        a = rng.uniform(-1, 1, trainer.collector.act_dim).astype(np.float32)
+        nxt, r, term, trunc, _ = trainer.collector.env.step(a)
+        trainer.collector.buffer.add(obs, a, r, nxt, term, term or trunc)
+        obs = trainer.collector.env.reset()[0] if term or trunc else nxt
 
 
 def time_block(update, n: int) -> float:

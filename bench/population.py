@@ -134,12 +134,12 @@ def breakdown_worker(k: int, precision: str) -> None:
         rng = np.random.default_rng(0)
         for t in pop.members:
             t.episode_now = EpisodeStats.begin(0, len(STATS), t.device)
-            obs, _ = t.env.reset(seed=0)
+            obs, _ = t.collector.env.reset(seed=0)
             for _ in range(2000):
-                a = rng.uniform(-1, 1, t.act_dim).astype(np.float32)
-                nxt, r, term, trunc, _ = t.env.step(a)
-                t.buffer.add(obs, a, r, nxt, term, term or trunc)
-                obs = t.env.reset()[0] if term or trunc else nxt
+                a = rng.uniform(-1, 1, t.collector.act_dim).astype(np.float32)
+                nxt, r, term, trunc, _ = t.collector.env.step(a)
+                t.collector.buffer.add(obs, a, r, nxt, term, term or trunc)
+                obs = t.collector.env.reset()[0] if term or trunc else nxt
 
         def update() -> None:
             pop.update_all(0.0)

@@ -210,7 +210,7 @@ def limit_worker(args) -> None:
     obs_shape, act_dim = env.observation_space.shape, env.action_space.shape[0]
     rng = np.random.default_rng(0)
 
-    buffer = make_buffer(cfg.buffer, obs_shape, act_dim, 0)
+    buffer = make_buffer(cfg.buffer, obs_shape, act_dim, 0, gamma=float(cfg.agent.gamma))
     obs, _ = env.reset(seed=0)
     state = {"obs": obs}
 

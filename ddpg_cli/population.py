@@ -20,7 +20,6 @@ import socket
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, cast
 
 import numpy as np
 import torch
@@ -33,13 +32,6 @@ from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, print_table, progress_bar, summary_table
 from ddpg_cli.runs import RunLock, record_frames, write_status
 from ddpg_cli.train import StopRequest, Trainer, lockstep, validated
-
-
-class _NoBar:
-    """A member's progress bar: the population draws one for all."""
-
-    def update(self, *args, **kwargs) -> None:
-        pass
 
 
 def _set(cfg: TrainConfig, dotted: str, value) -> TrainConfig:
@@ -139,24 +131,24 @@ class Population:
         settings = [replace(Settings.of(t.cfg.agent), precision=t.agent.precision) for t in self.members]
         self.update = StackedUpdate(nets, settings, self.device)
         for k, t in enumerate(self.members):
-            t.agent.updater = self.update.member(k)  # its optimisers' state; the update is ours
+            t.learner.use_updater(self.update.member(k))  # its optimisers' state; the update is ours
 
     # ---- one lockstep step --------------------------------------------------------------
     def act(self, observations: list[np.ndarray]) -> list[np.ndarray]:
         first = self.members[0]
-        if first.frame < first.warmup_frames:
-            return [t.select_action(o) for t, o in zip(self.members, observations, strict=True)]
+        pairs = zip(self.members, observations, strict=True)
+        if first.frame < first.collector.warmup_frames:
+            return [t.collector.select_action(o, t.frame) for t, o in pairs]
         x = torch.as_tensor(np.stack(observations), device=self.device).unsqueeze(1)
         mu = self.update.act(x).squeeze(1).cpu().numpy()
-        return [t.explore(m) for t, m in zip(self.members, mu, strict=True)]
+        return [t.collector.explore(m, t.frame) for t, m in zip(self.members, mu, strict=True)]
 
     def update_all(self, progress: float) -> None:
-        first = self.members[0]
+        size = self.members[0].learner.batch_size
+        buffers = [(t.collector.buffer, t.learner.device_replay) for t in self.members]
         batches = [
-            t.buffer.sample_device(first.batch_size)  # with a GPU: each member's replay lives there
-            if t.device_replay
-            else t.buffer.sample(first.batch_size, self.device, progress)
-            for t in self.members
+            buffer.sample_device(size) if on_device else buffer.sample(size, self.device, progress)
+            for buffer, on_device in buffers  # with a GPU each member's replay lives there
         ]
         keys = [key for key in batches[0] if key != "idx"]
         if len(batches) == 1:  # a view, not a copy: the single run's kernels see the same strides
@@ -167,8 +159,8 @@ class Population:
         for k, (t, b) in enumerate(zip(self.members, batches, strict=True)):
             t.episode_now.stats_sum += stats[k]
             t.episode_now.updates += 1
-            if t.buffer.prioritized:
-                t.buffer.update_priorities(b["idx"], td_error[k].abs())
+            if t.collector.buffer.prioritized:
+                t.collector.buffer.update_priorities(b["idx"], td_error[k].abs())
 
     # ---- the loop: train.lockstep, the one a single run uses --------------------------
     def run(self, resume: bool = False) -> list[float]:
@@ -177,8 +169,7 @@ class Population:
         cfg = self.cfg
         self.stop = stop = StopRequest()
         for t in self.members:
-            t.start(resume, stop)
-            t.bar, t.bar_task = cast(Any, _NoBar()), cast(Any, 0)
+            t.start(resume, stop)  # the population draws one bar for all (members have none)
         frames = {t.frame for t in self.members}
         if len(frames) > 1:
             raise UserError(
@@ -198,13 +189,14 @@ class Population:
         for t in self.members:
             t.interrupted = stop.name
         self.print_summary(time.perf_counter() - self.start, self.start_frame, stop)
-        return [t.best_eval if cfg.train.objective == "best" else t.last_eval for t in self.members]
+        best = cfg.train.objective == "best"
+        return [t.evaluator.best if best else t.evaluator.last for t in self.members]
 
     def show_progress(self, frames: int, final: bool) -> None:
         first = self.members[0]
         if not (first.frame % 256 < frames or final):
             return
-        evals = [t.last_eval for t in self.members]
+        evals = [t.evaluator.last for t in self.members]
         elapsed = max(time.perf_counter() - self.start, 1e-9)
         self.bar.update(
             self.task,
@@ -224,7 +216,7 @@ class Population:
             "wall time": f"{elapsed:.1f} s",
             "frames/s (all members)": k * (first.frame - start_frame) / max(elapsed, 1e-9),
         }
-        rows |= {f"final eval {t.run_dir.name}": t.last_eval for t in self.members}
+        rows |= {f"final eval {t.run_dir.name}": t.evaluator.last for t in self.members}
         print_table(summary_table(f"ddpg train: {self.cfg.env.id}, population of {k}", rows))
         if stop.signum:
             console.print(
@@ -253,8 +245,8 @@ def train_population(cfg: TrainConfig, run_dir: Path, resume: bool = False) -> f
                 values = pop.run(resume=resume)
             finally:
                 for t in pop.members:
-                    t.env.close()
-                    t.eval_env.close()
+                    t.collector.env.close()
+                    t.evaluator.env.close()
         except BaseException as err:
             line = f"{type(err).__name__}: {err}".splitlines()[0]
             write_status(run_dir, "failed", error=line)
@@ -264,7 +256,9 @@ def train_population(cfg: TrainConfig, run_dir: Path, resume: bool = False) -> f
         status = "interrupted" if pop.members[0].interrupted else "done"
         for t, value in zip(pop.members, values, strict=True):
             extra = {"signal": t.interrupted} if t.interrupted else {}
-            write_status(t.run_dir, status, final_eval=value, best_eval=t.best_eval, frames=t.frame, **extra)
+            write_status(
+                t.run_dir, status, final_eval=value, best_eval=t.evaluator.best, frames=t.frame, **extra
+            )
         mean = float(np.mean(values))
         write_status(
             run_dir,

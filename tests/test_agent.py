@@ -52,7 +52,7 @@ def test_gaussian_and_none_noise():
 
 # ---- replay -----------------------------------------------------------------------------
 def test_buffer_wraps_around_overwriting_oldest():
-    buf = ReplayBuffer(5, (2,), 1, seed=0)
+    buf = ReplayBuffer(5, (2,), 1, seed=0, gamma=0.99)
     for i in range(7):
         buf.add(np.full(2, i), np.array([i]), float(i), np.full(2, i + 1), i == 6)
     assert len(buf) == 5 and buf.pos == 2
@@ -66,7 +66,7 @@ def test_buffer_wraps_around_overwriting_oldest():
 
 
 def test_buffer_samples_only_filled_slots():
-    buf = ReplayBuffer(100, (1,), 1, seed=0)
+    buf = ReplayBuffer(100, (1,), 1, seed=0, gamma=0.99)
     for i in range(3):
         buf.add(np.array([i]), np.array([0.0]), float(i), np.array([i]), False)
     assert set(buf.sample(500, torch.device("cpu"))["reward"].tolist()) == {0.0, 1.0, 2.0}

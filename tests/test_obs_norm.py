@@ -48,7 +48,7 @@ def test_running_norm_is_the_mean_and_variance_of_what_it_saw():
 def test_training_counts_every_training_state_and_no_evaluation_state(tmp_path):
     trainer = Trainer(compose([*RUN, "train.frames=600"]), tmp_path)
     met: list[np.ndarray] = []
-    reset, step = trainer.env.reset, trainer.env.step
+    reset, step = trainer.collector.env.reset, trainer.collector.env.step
 
     def recorded_reset(*a, **k):
         obs, info = reset(*a, **k)
@@ -60,7 +60,7 @@ def test_training_counts_every_training_state_and_no_evaluation_state(tmp_path):
         met.append(np.array(out[0]))
         return out
 
-    trainer.env.reset, trainer.env.step = recorded_reset, recorded_step
+    trainer.collector.env.reset, trainer.collector.env.step = recorded_reset, recorded_step
     trainer.run()
     norm = trainer.agent.obs_norm
     assert norm is not None and int(norm.count) == len(met) > 600  # the eval episodes not among them

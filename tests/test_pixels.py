@@ -121,7 +121,9 @@ def test_paper_observation_replay_stores_each_observation_once_and_returns_it():
     cfg = pixel_cfg("env=cartpole_swingup", "buffer.capacity=50")
     assert replay_frame_stack(cfg.env) == 1 and replay_frame_stack(pixel_cfg("env.pixel_obs=stack").env) == 3
     env = make_env(cfg.env, run_seed=0)
-    buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=replay_frame_stack(cfg.env))
+    buf = make_buffer(
+        cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=replay_frame_stack(cfg.env), gamma=0.99
+    )
     assert buf.frames.shape == (50, 9, 64, 64)
     rng = np.random.default_rng(1)
     truth = {}
@@ -271,7 +273,7 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     no_actor_bn = DDPG(critic_only.agent, critic_only.network, (9, 64, 64), 1, torch.device("cpu"))
     assert [type(m).__name__ for m in no_actor_bn.actor.head][-2:] == ["Linear", "Tanh"]
     assert hasattr(agent, "critic_target")
-    buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3)
+    buf = make_buffer(cfg.buffer, (9, 64, 64), 1, 0, np.uint8, frame_stack=3, gamma=0.99)
     assert isinstance(buf, FrameReplayBuffer) and buf.frames.dtype == np.uint8
     assert agent.act(np.zeros((9, 64, 64), np.uint8)).shape == (1,)
 

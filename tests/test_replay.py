@@ -202,14 +202,14 @@ def test_weighted_critic_loss_by_hand():
 # ---- storage, checkpoints, the command ---------------------------------------------------
 def test_prioritized_buffer_state_round_trips():
     cfg = compose(["buffer=prioritized", "buffer.capacity=100", "buffer.n_step=3"])
-    buf = make_buffer(cfg.buffer, (3,), 1, seed=0)
+    buf = make_buffer(cfg.buffer, (3,), 1, seed=0, gamma=0.99)
     rng = np.random.default_rng(0)
     for t in range(150):  # wraps; ends mid-episode with pending n-step steps
         buf.add(rng.random(3), rng.random(1), 1.0, rng.random(3), False, t % 40 == 39)
     sampled = buf.sample(8, torch.device("cpu"), 0.3)
     buf.update_priorities(sampled["idx"], torch.from_numpy(rng.random(8)))
     arrays = buf.state_arrays()
-    other = make_buffer(cfg.buffer, (3,), 1, seed=1)
+    other = make_buffer(cfg.buffer, (3,), 1, seed=1, gamma=0.99)
     other.load_state_arrays(arrays)
     np.testing.assert_array_equal(other.prio.tree.tree, buf.prio.tree.tree)
     assert other.prio.max_priority == buf.prio.max_priority
@@ -218,14 +218,14 @@ def test_prioritized_buffer_state_round_trips():
     b = other.sample(16, torch.device("cpu"), 0.5)
     for key in a:
         torch.testing.assert_close(a[key], b[key])
-    uniform = make_buffer(compose(["buffer.capacity=100"]).buffer, (3,), 1, seed=0)
+    uniform = make_buffer(compose(["buffer.capacity=100"]).buffer, (3,), 1, seed=0, gamma=0.99)
     with pytest.raises(Exception, match="buffer.kind"):
         uniform.load_state_arrays(arrays)
 
 
 def test_prioritized_pixels_never_sample_stale_slots():
     cfg = compose(["buffer=prioritized", "buffer.capacity=30"])
-    buf = make_buffer(cfg.buffer, (9, 8, 8), 1, seed=0, frame_stack=3)
+    buf = make_buffer(cfg.buffer, (9, 8, 8), 1, seed=0, frame_stack=3, gamma=0.99)
     rng = np.random.default_rng(0)
     for t in range(100):
         obs = rng.integers(0, 255, (9, 8, 8), dtype=np.uint8)
@@ -242,7 +242,7 @@ def test_prioritized_pixels_never_sample_stale_slots():
 def test_n_step_with_pixels_is_refused():
     cfg = compose(["buffer.n_step=3"])
     with pytest.raises(Exception, match="n_step"):
-        make_buffer(cfg.buffer, (9, 8, 8), 1, seed=0, frame_stack=3)
+        make_buffer(cfg.buffer, (9, 8, 8), 1, seed=0, frame_stack=3, gamma=0.99)
 
 
 PER = ["buffer=prioritized", "buffer.n_step=3"]
@@ -287,7 +287,7 @@ def test_device_replay_samples_the_stored_rows_uniformly():
     from scipy.stats import chisquare
 
     torch.manual_seed(0)
-    buf = ReplayBuffer(50, (3,), 2, seed=0)
+    buf = ReplayBuffer(50, (3,), 2, seed=0, gamma=0.99)
     buf.to_device(torch.device("cpu"))
     rng = np.random.default_rng(0)
     for t in range(120):
@@ -305,7 +305,7 @@ def test_device_replay_samples_the_stored_rows_uniformly():
         np.add.at(counts, slots, 1)
     assert chisquare(counts).pvalue > 0.01
     # a restored buffer refreshes its device copy
-    other = ReplayBuffer(50, (3,), 2, seed=0)
+    other = ReplayBuffer(50, (3,), 2, seed=0, gamma=0.99)
     other.to_device(torch.device("cpu"))
     other.load_state_arrays(buf.state_arrays())
     np.testing.assert_array_equal(other.data_t.numpy(), buf.data)

@@ -129,12 +129,12 @@ def test_scheduled_exploration_in_a_run_and_after_a_resume(tmp_path):
     ]
     trainer = Trainer(compose(overrides), tmp_path)
     trainer.run()
-    assert trainer.noise.sigma == pytest.approx(0.8 - 0.6 * 399 / 600)  # the last action's frame
+    assert trainer.collector.noise.sigma == pytest.approx(0.8 - 0.6 * 399 / 600)  # the last action's frame
     resumed = Trainer(compose([*overrides, "train.frames=800"]), tmp_path)
-    resumed.restore()
+    resumed.checkpoints.restore(resumed.device)
     assert resumed.frame == 400
-    resumed.select_action(np.zeros(3, np.float32))
-    assert resumed.noise.sigma == pytest.approx(0.8 - 0.6 * 400 / 600)  # goes on from its frame
+    resumed.collector.select_action(np.zeros(3, np.float32), resumed.frame)
+    assert resumed.collector.noise.sigma == pytest.approx(0.8 - 0.6 * 400 / 600)  # goes on from its frame
 
 
 def test_the_input_trunk_and_orthogonal_init():

@@ -113,9 +113,11 @@ class NStep:
     def __init__(self, n: int, gamma: float) -> None:
         self.n, self.gamma = n, gamma
         self.pending: deque = deque()  # (obs, action, reward) of the steps not yet emitted
+        self.last_next_obs: np.ndarray | None = None  # the last next observation, while pending
 
     def push(self, obs, action, reward: float, next_obs, terminated: bool, done: bool):
         self.pending.append((obs, action, float(reward)))
+        self.last_next_obs = np.array(next_obs)
         out = []
         if done:
             while self.pending:
@@ -124,6 +126,17 @@ class NStep:
         elif len(self.pending) == self.n:
             out.append(self._emit(next_obs, False))
             self.pending.popleft()
+        return out
+
+    def cut(self):
+        """The episode ends here without a termination (a stop, then a resume that starts a
+        new one): every pending start is flushed as at a truncation, bootstrapping from the
+        last observation. A checkpoint from before that observation was kept drops them."""
+        out = []
+        while self.pending and self.last_next_obs is not None:
+            out.append(self._emit(self.last_next_obs, False))
+            self.pending.popleft()
+        self.pending.clear()
         return out
 
     def _emit(self, next_obs, terminated: bool):
@@ -142,10 +155,12 @@ class NStep:
             "nstep_obs": np.stack(obs),
             "nstep_action": np.stack(action),
             "nstep_reward": np.array(reward),
+            "nstep_next_obs": np.asarray(self.last_next_obs),
         }
 
     def load_state_arrays(self, arrays) -> None:
         self.pending.clear()
+        self.last_next_obs = arrays["nstep_next_obs"] if "nstep_next_obs" in arrays else None
         for i in range(int(arrays["nstep_len"])):
             self.pending.append(
                 (arrays["nstep_obs"][i], arrays["nstep_action"][i], float(arrays["nstep_reward"][i]))
@@ -172,8 +187,16 @@ class RingState:
     def prioritized(self) -> bool:
         return self.prio is not None
 
+    def filled(self) -> int:
+        """How many leading slots hold data (what a checkpoint saves)."""
+        return self.size
+
+    def cut(self) -> None:
+        """The episode in progress ends here without a termination: a resume after a stop
+        mid-episode starts a new one, and no stored transition may span the two."""
+
     def state_arrays(self) -> dict[str, np.ndarray]:
-        out = {name: getattr(self, name)[: self.size] for name in self.ARRAYS}
+        out = {name: getattr(self, name)[: self.filled()] for name in self.ARRAYS}
         out["meta"] = np.array([int(getattr(self, m)) for m in self.META], dtype=np.int64)
         out["capacity"] = np.array(self.capacity, dtype=np.int64)
         out["rng"] = np.array(json.dumps(self.rng.bit_generator.state))
@@ -192,7 +215,7 @@ class RingState:
         for name, value in zip(self.META, arrays["meta"].tolist(), strict=True):
             setattr(self, name, type(getattr(self, name))(value))
         for name in self.ARRAYS:
-            getattr(self, name)[: self.size] = arrays[name]
+            getattr(self, name)[: len(arrays[name])] = arrays[name]
         self.rng.bit_generator.state = json.loads(str(arrays["rng"]))
         if (self.prio is not None) != ("priorities" in arrays):
             raise UserError("the saved replay buffer and this run differ in buffer.kind")
@@ -245,7 +268,8 @@ class ReplayBuffer(RingState):
         act_dim: int,
         seed: int,
         obs_dtype: np.dtype | type = np.float32,
-        gamma: float = 0.99,
+        *,
+        gamma: float,
         n_step: int = 1,
         prio: Prioritized | None = None,
     ) -> None:
@@ -318,6 +342,12 @@ class ReplayBuffer(RingState):
             return
         for transition in self.nstep.push(obs, action, reward, next_obs, terminated, done):
             self._write(*transition)
+
+    def cut(self) -> None:
+        """n-step: the pending starts are stored as at a truncation (see NStep.cut)."""
+        if self.nstep is not None:
+            for transition in self.nstep.cut():
+                self._write(*transition)
 
     def _write(self, obs, action, reward, next_obs, terminated, discount) -> None:
         i = self.pos
@@ -398,6 +428,18 @@ class FrameReplayBuffer(RingState):
 
     def __len__(self) -> int:
         return int(self.valid.sum())
+
+    def filled(self) -> int:
+        """Mid-episode the slot after the last transition holds its next frame too."""
+        return min(self.size + int(self._in_episode), self.capacity)
+
+    def cut(self) -> None:
+        """Keep the open episode's last frame in its slot, as at an episode end: the next
+        episode starts after it, its stacks from its own first frame."""
+        if self._in_episode:
+            self.pos = (self.pos + 1) % self.capacity
+            self.size = min(self.size + 1, self.capacity)
+            self._in_episode = False
 
     def add(self, obs, action, reward: float, next_obs, terminated: bool, done: bool) -> None:
         i, cap = self.pos, self.capacity
@@ -487,10 +529,12 @@ def make_buffer(
     seed: int,
     obs_dtype=np.float32,
     frame_stack: int | None = None,
-    gamma: float = 0.99,
+    *,
+    gamma: float,
 ):
     """The replay buffer of `buffer_cfg`; with `frame_stack` (pixels) one that stores each
-    frame once."""
+    frame once. `gamma` (agent.gamma, the one discount) has no default: it is the discount
+    of the bootstrap each stored transition carries, gamma^m after m summed rewards."""
     kind = buffer_cfg.kind
     if kind not in ("uniform", "prioritized"):
         raise ValueError(f"unknown buffer.kind '{kind}'")
@@ -506,4 +550,6 @@ def make_buffer(
         check_fits(FrameReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, frame_stack), capacity)
         return FrameReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, frame_stack, prio)
     check_fits(ReplayBuffer.bytes_needed(capacity, obs_shape, act_dim, obs_dtype), capacity)
-    return ReplayBuffer(capacity, tuple(obs_shape), act_dim, seed, obs_dtype, gamma, n_step, prio)
+    return ReplayBuffer(
+        capacity, tuple(obs_shape), act_dim, seed, obs_dtype, gamma=gamma, n_step=n_step, prio=prio
+    )
