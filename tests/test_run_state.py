@@ -1,0 +1,165 @@
+"""The state protocol (run_state.py), in process: every piece of a run's state is listed, saved
+in last.pt and restored, and a restored run draws what the run it came from would draw."""
+
+from __future__ import annotations
+
+import csv
+import random
+
+import numpy as np
+import torch
+
+from ddpg_cli.agent.replay import FrameReplayBuffer
+from ddpg_cli.train import Trainer
+from tests.conftest import compose
+
+RUN = [
+    "env=pendulum",
+    "network.hidden_sizes=[32,32]",
+    "network.obs_norm=true",
+    "agent.warmup_frames=100",
+    "buffer=prioritized",
+    "buffer.n_step=3",
+    "noise=ou",
+    "eval.every=100",
+    "eval.episodes=1",
+    "checkpoint.every=200",
+    "logger.progress=false",
+    "logger.tensorboard=false",
+]
+PIECES = {
+    "progress": {"step", "episode", "wall_time", "rng"},
+    "collector": {"trainer_rng", "noise", "env_rng"},
+    "learner": {"agent"},
+    "evaluator": {"best_eval", "last_eval", "eval_env_rng"},
+}
+"""Every piece of a run's state and its keys in last.pt: a piece or key added without being
+listed here fails test_every_piece_of_state_is_listed_saved_and_restored."""
+HEADER = {"config", "obs_shape", "obs_dtype", "act_dim", "versions"}
+FILE = {"format", "version", "checksum", "mid_episode", "buffer_file", "buffer_sha256"}
+
+
+def assert_same(a, b, path="state") -> None:
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), f"{path}: keys {set(a) ^ set(b)}"
+        for k in a:
+            assert_same(a[k], b[k], f"{path}.{k}")
+    elif isinstance(a, list | tuple):
+        assert len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same(x, y, f"{path}[{i}]")
+    elif isinstance(a, torch.Tensor):
+        assert torch.equal(a, b), path
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=path)
+    else:
+        assert a == b or (a != a and b != b), f"{path}: {a!r} != {b!r}"
+
+
+def draws(trainer: Trainer) -> dict:
+    """What a run draws next from every random source it owns or shares."""
+    c = trainer.collector
+    return {
+        "warm-up": c.rng.uniform(-1, 1, 4),
+        "noise": np.stack([c.noise.sample() for _ in range(3)]),
+        "env": c.env.reset()[0],
+        "eval env": trainer.evaluator.env.reset()[0],
+        "replay": c.buffer.sample(8, torch.device("cpu"))["obs"],
+        "torch": torch.rand(3),
+        "numpy": np.random.rand(3),
+        "python": random.random(),
+        "act": trainer.agent.act(np.ones(3, np.float32)),
+    }
+
+
+def test_every_piece_of_state_is_listed_saved_and_restored(tmp_path):
+    """A run stopped mid-episode (n-step starts pending, prioritized, obs_norm, OU noise in
+    its episode) and the run restored from its last.pt: the same state, piece by piece, the
+    same replay, and the same draws from every random source."""
+    trainer = Trainer(compose([*RUN, "train.frames=250"]), tmp_path)
+    assert {k: set(p.state()) for k, p in trainer.checkpoints.pieces.items()} == PIECES
+    trainer.run()
+    saved = torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)
+    assert set(saved) == HEADER | FILE | set().union(*PIECES.values())
+    assert saved["mid_episode"] and saved["step"] == 250
+    want = trainer.checkpoints.state()
+    want_buffer = trainer.collector.buffer.state_arrays()
+    assert int(want_buffer["nstep_len"]) == 2  # mid-episode: starts pending
+    want_draws = draws(trainer)
+
+    restored = Trainer(compose([*RUN, "train.frames=500"]), tmp_path)
+    restored.checkpoints.restore(restored.device)
+    got = restored.checkpoints.state()
+    assert restored.wall_offset == saved["wall_time"] > 0
+    for state in (want, got):
+        state.pop("wall_time")
+    assert_same(want, got)
+    assert_same(want_buffer, restored.collector.buffer.state_arrays(), "buffer")
+    assert_same(want_draws, draws(restored), "draws")
+
+
+def test_a_run_stopped_at_an_episode_end_and_resumed_is_the_uninterrupted_run(tmp_path):
+    """Stopped at frame 200 (an episode end) and resumed to 400: metrics.csv, the agent and
+    the replay are those of the run that never stopped (uniform replay: PER's beta anneals
+    over train.frames, which the first part's differs in)."""
+    for name in ("whole", "cut"):
+        (tmp_path / name).mkdir()
+    run = [*RUN, "buffer=uniform"]
+    whole = Trainer(compose([*run, "train.frames=400"]), tmp_path / "whole")
+    whole.run()
+    Trainer(compose([*run, "train.frames=200"]), tmp_path / "cut").run()
+    resumed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
+    resumed.run(resume=True)
+
+    def rows(run):
+        with (tmp_path / run / "metrics.csv").open() as f:
+            return [{k: v for k, v in r.items() if k not in ("wall_time", "sps")} for r in csv.DictReader(f)]
+
+    assert rows("cut") == rows("whole") and len(rows("whole")) == 6  # 2 episodes, 4 evals
+    state = [t.checkpoints.state() for t in (whole, resumed)]
+    for s in state:
+        s.pop("wall_time")
+    assert_same(*state)
+    assert_same(whole.collector.buffer.state_arrays(), resumed.collector.buffer.state_arrays(), "buffer")
+
+
+def pixel_episode(env, rng, steps: int):
+    obs, _ = env.reset()
+    out = []
+    for _ in range(steps):
+        action = rng.uniform(-1, 1, 1).astype(np.float32)
+        next_obs, reward, terminated, _, _ = env.step(action)
+        out.append((obs, action, reward, next_obs, terminated))
+        obs = next_obs
+    return out
+
+
+def test_a_pixel_replay_saved_mid_episode_keeps_episodes_apart_when_resumed():
+    """The frame replay (DrQ-v2's stacks and the paper's whole observations) saved in the
+    middle of an episode, loaded into a new buffer, and the next episode begun as a resumed
+    run begins it (`cut`): every transition gives back the observations the env gave."""
+    from ddpg_cli.config import typed
+    from ddpg_cli.envs import make_env, replay_frame_stack
+
+    for mode in ("stack", "repeat"):
+        cfg = typed(compose(["variant=pixels", "env=cartpole_balance", f"env.pixel_obs={mode}"]))
+        k = replay_frame_stack(cfg.env)
+        env = make_env(cfg.env, run_seed=0)
+        rng = np.random.default_rng(0)
+        first = pixel_episode(env, rng, 7)  # stopped after 7 steps, mid-episode
+        buf = FrameReplayBuffer(40, (9, 64, 64), 1, seed=0, frame_stack=k)
+        for obs, action, reward, next_obs, terminated in first:
+            buf.add(obs, action, reward, next_obs, terminated, False)
+        resumed = FrameReplayBuffer(40, (9, 64, 64), 1, seed=0, frame_stack=k)
+        resumed.load_state_arrays(buf.state_arrays())
+        resumed.cut()  # what Collector.begin_episode does first
+        second = pixel_episode(env, rng, 5)
+        for obs, action, reward, next_obs, terminated in second:
+            resumed.add(obs, action, reward, next_obs, terminated, False)
+        slots = [s for s in range(resumed.capacity) if resumed.valid[s]]
+        assert len(slots) == len(first) + len(second)
+        for slot, (obs, _, reward, next_obs, _) in zip(slots, first + second, strict=True):
+            nxt = np.array([(slot + 1) % resumed.capacity])
+            np.testing.assert_array_equal(resumed._stack(np.array([slot]), resumed.back[[slot]])[0], obs)
+            np.testing.assert_array_equal(resumed._stack(nxt, resumed.back[nxt])[0], next_obs, err_msg=mode)
+            assert resumed.reward[slot] == np.float32(reward)
