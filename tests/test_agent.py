@@ -9,7 +9,7 @@ import pytest
 import torch
 from torch import nn
 
-from ddpg_cli.agent.ddpg import STATS
+from ddpg_cli.agent.ddpg import STATS, build_agent
 from ddpg_cli.agent.networks import build_networks
 from ddpg_cli.agent.noise import GaussianNoise, OUNoise, make_noise
 from ddpg_cli.agent.replay import ReplayBuffer
@@ -541,3 +541,40 @@ def test_critic_action_layer_1_takes_the_action_at_the_input():
     x, a = torch.randn(4, OBS), torch.rand(4, ACT)
     assert one(x, a).shape == (4,)
     assert one(x, a).ne(one(x, -a)).all()  # the action reaches Q
+
+
+@pytest.mark.parametrize("update", ["fused", "autograd"])
+def test_targets_start_as_copies_and_each_optimiser_steps_at_its_own_rate(update):
+    """The targets are copies of the online networks (equal values, their own storage), and
+    Adam's first step moves each parameter by its network's rate (m/sqrt(v) is the sign of
+    the gradient): agent.actor_lr for the actor, agent.critic_lr for the critic."""
+    rates = {"actor": 3e-3, "critic": 2e-2}
+    cfg = typed(
+        compose(
+            ["env=pendulum", f"agent.update={update}", "agent.critic_weight_decay=0"]
+            + [f"agent.{name}_lr={lr}" for name, lr in rates.items()]
+        )
+    )
+    agent = build_agent(cfg, (3,), 1, torch.device("cpu"))
+    modules = agent.modules()
+    for name in rates:
+        online, target = modules[name].state_dict(), modules[f"{name}_target"].state_dict()
+        for key, value in online.items():
+            assert torch.equal(value, target[key]) and value.data_ptr() != target[key].data_ptr(), key
+    before = {name: [p.detach().clone() for p in modules[name].parameters()] for name in rates}
+    g = torch.Generator().manual_seed(0)
+    batch = {
+        "obs": torch.randn(64, 3, generator=g),
+        "action": torch.rand(64, 1, generator=g) * 2 - 1,
+        "reward": torch.randn(64, generator=g),
+        "next_obs": torch.randn(64, 3, generator=g),
+        "terminated": torch.zeros(64),
+        "discount": torch.full((64,), 0.99),
+    }
+    agent.update(batch)
+    for name, lr in rates.items():
+        moved = [
+            (p.detach() - q).abs().max()
+            for p, q in zip(modules[name].parameters(), before[name], strict=True)
+        ]
+        assert float(max(moved)) == pytest.approx(lr, rel=1e-3), name

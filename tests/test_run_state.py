@@ -7,6 +7,7 @@ import csv
 import random
 
 import numpy as np
+import pytest
 import torch
 
 from ddpg_cli.agent.replay import FrameReplayBuffer
@@ -98,16 +99,28 @@ def test_every_piece_of_state_is_listed_saved_and_restored(tmp_path):
     assert_same(want_draws, draws(restored), "draws")
 
 
-def test_a_run_stopped_at_an_episode_end_and_resumed_is_the_uninterrupted_run(tmp_path):
-    """Stopped at frame 200 (an episode end) and resumed to 400: metrics.csv, the agent and
-    the replay are those of the run that never stopped (uniform replay: PER's beta anneals
-    over train.frames, which the first part's differs in)."""
+def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted_run(tmp_path):
+    """A run killed at frame 400 before its final checkpoint, so that its last is from frame
+    200 (an episode end), resumed to 400: the rows it logged after that are redone, and metrics.csv, the
+    agent and the replay are those of the run that never stopped (uniform replay: PER's beta
+    anneals over train.frames, which the first part's differs in)."""
     for name in ("whole", "cut"):
         (tmp_path / name).mkdir()
     run = [*RUN, "buffer=uniform"]
     whole = Trainer(compose([*run, "train.frames=400"]), tmp_path / "whole")
     whole.run()
-    Trainer(compose([*run, "train.frames=200"]), tmp_path / "cut").run()
+    killed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
+    save_last = killed.checkpoints.save_last
+
+    def until_300(frame, mid_episode):
+        if frame >= 300:  # the final one, at 400
+            raise KeyboardInterrupt  # killed, before this checkpoint was written
+        save_last(frame, mid_episode)
+
+    killed.checkpoints.save_last = until_300  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    assert torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)["step"] == 200
     resumed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
     resumed.run(resume=True)
 
