@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 ARGS   ?=
 PYTEST_ARGS ?=
 
-.PHONY: install train test test-fast check-tuned lint bench bench-parity clean
+.PHONY: install train test test-fast check-tuned lint mutants bench bench-parity clean
 
 install: $(STAMP)
 
@@ -32,6 +32,11 @@ test-fast: install
 # about 4 minutes: fails if preset=tuned or preset=td3 stops learning cartpole_swingup
 check-tuned: install
 	$(BIN)/python -m pytest -m slow -k "tuned_preset or td3_preset" $(PYTEST_ARGS)
+
+# does the fast tier catch each planted mistake (bench/mutants.py)? Two at a time; exit 1 if
+# one survives; writes bench/results/mutants.json (about 15 minutes on 2 cores)
+mutants: install
+	$(BIN)/python bench/mutants.py --jobs 2 $(ARGS)
 
 # ruff's lint (complexity included: C901), its formatting, and mypy over the package
 lint: install

@@ -1,9 +1,13 @@
-"""The mutation check: does `make test-fast` catch a wrong rule in the update that runs by
-default (agent.update=fused, with the rules it shares in agent/rules.py)? Each mutant changes
-one rule in a copy of this checkout; the fast tier runs on it (stopping at its first
-failure) and must fail. Exit 1 if any survives.
+"""The mutation check: does `make test-fast` catch a plausible mistake? The first 12 mutants
+are wrong rules in the update that runs by default (agent.update=fused, with the rules it
+shares in agent/rules.py); the others are mistakes on the rest of a transition's path: the
+loop, the envs and their wrappers, the replay buffers (uniform, prioritized, n-step, frames),
+the exploration noise, how the agent is built, evaluation, and checkpoint and resume. Each
+mutant changes one place in a copy of this checkout; the fast tier runs on it (stopping at
+its first failure) and must fail. Exit 1 if any survives.
 
-    .venv/bin/python bench/mutants.py [--only NAME ...] [--out FILE]
+    make mutants                        # all of them, two at a time
+    .venv/bin/python bench/mutants.py [--only NAME ...] [--jobs N] [--out FILE]
 
 A copy per mutant (the tracked files, git ls-files), run with this venv; the copy's own
 ddpg_cli is the one imported (python -m pytest from the copy). The table gives, per mutant,
@@ -15,12 +19,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from machine import cpu_model
@@ -29,6 +35,10 @@ ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "bench" / "results" / "mutants.json"
 FUSED = "ddpg_cli/agent/fused.py"
 RULES = "ddpg_cli/agent/rules.py"  # the rules every implementation shares
+COLLECT, LEARN, LOOP = "ddpg_cli/collector.py", "ddpg_cli/learner.py", "ddpg_cli/train.py"
+REPLAY, NOISE = "ddpg_cli/agent/replay.py", "ddpg_cli/agent/noise.py"
+DMC, WRAPPERS = "ddpg_cli/envs/dmc.py", "ddpg_cli/envs/factory.py"
+EVAL, STATE = "ddpg_cli/evaluator.py", "ddpg_cli/run_state.py"
 # name: (file, the text as it is, the text mutated); each text appears exactly once
 MUTANTS = {
     "clipped double Q takes the max": (
@@ -84,11 +94,138 @@ MUTANTS = {
         "        head = self.critics[0]\n        q_pi",
         "        head = self.critics[-1]\n        q_pi",
     ),
+    # ---- the rest of the path: the loop ------------------------------------------------
+    "a time-limit truncation stored as a termination": (
+        COLLECT,
+        "self.buffer.add(obs, action, reward, next_obs, terminated, done)",
+        "self.buffer.add(obs, action, reward, next_obs, done, done)",
+    ),
+    "the behaviour action not clipped to [-1, 1]": (
+        COLLECT,
+        "return np.clip(mu + self.noise.sample(), -1.0, 1.0).astype(np.float32)",
+        "return (mu + self.noise.sample()).astype(np.float32)",
+    ),
+    "warm-up actions drawn from [0, 1]": (
+        COLLECT,
+        "self.rng.uniform(-1.0, 1.0, self.act_dim)",
+        "self.rng.uniform(0.0, 1.0, self.act_dim)",
+    ),
+    "the noise not restarted at an episode's start": (COLLECT, "        self.noise.reset()\n", ""),
+    "a resume mid-episode leaves the replay's episode open": (COLLECT, "        self.buffer.cut()\n", ""),
+    "updates start before warm-up ends": (
+        LEARN,
+        "self.can_update_after = max(int(cfg.agent.warmup_frames), self.batch_size)",
+        "self.can_update_after = self.batch_size",
+    ),
+    "agent.updates_per_step ignored": (
+        LOOP,
+        "for _ in range(updates_per_step):",
+        "for _ in range(1):",
+    ),
+    # ---- the replay buffers ------------------------------------------------------------
+    "PER priorities never written back": (
+        LEARN,
+        'self.buffer.update_priorities(batch["idx"], td_error.abs())',
+        "pass",
+    ),
+    "PER gives new transitions priority 1, not the largest": (
+        REPLAY,
+        "self.tree.set(slots, self.max_priority**self.alpha)",
+        "self.tree.set(slots, 1.0)",
+    ),
+    "n-step rewards summed undiscounted": (REPLAY, "ret += self.gamma**k * r", "ret += r"),
+    "an n-step truncation stops the bootstrap": (
+        REPLAY,
+        "out.append(self._emit(next_obs, terminated))",
+        "out.append(self._emit(next_obs, True))",
+    ),
+    "a pixel stack reaches into the previous episode": (
+        REPLAY,
+        "            self.back[i] = 0\n",
+        "            pass\n",
+    ),
+    "a pixel checkpoint mid-episode leaves out the last frame": (
+        REPLAY,
+        "return min(self.size + int(self._in_episode), self.capacity)",
+        "return self.size",
+    ),
+    # ---- the exploration noise ---------------------------------------------------------
+    "OU noise driven away from mu": (
+        NOISE,
+        "self.theta * (self.mu - self.x)",
+        "self.theta * (self.x - self.mu)",
+    ),
+    "a resumed OU process forgets where it was": (
+        NOISE,
+        'self.x = np.asarray(state["x"], dtype=np.float64)',
+        "self.x = np.full(self.act_dim, self.mu)",
+    ),
+    # ---- the envs and their wrappers ---------------------------------------------------
+    "a dm_control time limit reported as a termination": (
+        DMC,
+        "terminated = bool(time_step.last() and time_step.discount == 0.0)",
+        "terminated = bool(time_step.last())",
+    ),
+    "action repeat keeps only the last frame's reward": (
+        WRAPPERS,
+        "            total += reward\n",
+        "            total = reward\n",
+    ),
+    "the eval env seeded as the training env": (
+        WRAPPERS,
+        "return base + (EVAL_SEED_OFFSET if evaluation else 0)",
+        "return base",
+    ),
+    "the paper's pixel observation stacks agent steps instead": (
+        WRAPPERS,
+        "renders_each_frame = env_cfg.pixels and env_cfg.pixel_obs == PixelObs.repeat",
+        "renders_each_frame = False",
+    ),
+    # ---- how the agent is built --------------------------------------------------------
+    "the actor's target built afresh, not copied": (
+        "ddpg_cli/agent/ddpg.py",
+        "self.actor_target = _frozen_copy(self.actor)",
+        "self.actor_target = _frozen_copy(build_networks(net_cfg, obs_shape, act_dim)[0].to(device))",
+    ),
+    "the critic learns at the actor's rate": (
+        "ddpg_cli/agent/update.py",
+        "critic_lr=float(agent_cfg.critic_lr),",
+        "critic_lr=float(agent_cfg.actor_lr),",
+    ),
+    # ---- evaluation --------------------------------------------------------------------
+    "an evaluation reports its first episode only": (
+        EVAL,
+        "self.last = float(np.mean(returns))",
+        "self.last = float(returns[0])",
+    ),
+    "best.pt rewritten at every evaluation": (EVAL, "if self.last > self.best:", "if True:"),
+    # ---- checkpoint and resume ---------------------------------------------------------
+    "resume leaves the eval env's random state as built": (
+        EVAL,
+        'set_env_rng_state(self.env, state["eval_env_rng"])',
+        "pass",
+    ),
+    "resume leaves the warm-up RNG as built": (
+        COLLECT,
+        'self.rng.bit_generator.state = state["trainer_rng"]',
+        "pass",
+    ),
+    "resume keeps the rows logged after the checkpoint": (
+        STATE,
+        'redone = truncate_metrics(run_dir / "metrics.csv", frame)',
+        "redone = 0",
+    ),
 }
 
 
 # the fast tier runs on each mutant: these files first, so that a caught one stops early
-FIRST = ("tests/test_reference.py", "tests/test_td3.py", "tests/test_agent.py")
+FIRST = (
+    "tests/test_reference.py",
+    "tests/test_td3.py",
+    "tests/test_agent.py",
+    "tests/test_loop.py",
+    "tests/test_run_state.py",
+)
 
 
 def copy_tree(dest: Path) -> None:
@@ -100,7 +237,7 @@ def copy_tree(dest: Path) -> None:
             shutil.copy2(src, dest / name)
 
 
-def run_mutant(name: str, tmp: Path) -> dict:
+def run_mutant(name: str, tmp: Path, threads: int | None = None) -> dict:
     path, old, new = MUTANTS[name]
     tree = tmp / re.sub(r"\W+", "_", name)
     copy_tree(tree)
@@ -110,6 +247,8 @@ def run_mutant(name: str, tmp: Path) -> dict:
     (tree / path).write_text(source.replace(old, new))
     t0 = time.perf_counter()
     env = {"PATH": "/usr/bin:/bin", "MUJOCO_GL": "egl", "PYTHONPATH": str(tree), "HOME": str(tmp)}
+    if threads:  # several mutants at once: each its share of the cores
+        env["OMP_NUM_THREADS"] = str(threads)
     fast = [
         sys.executable,
         "-m",
@@ -121,7 +260,8 @@ def run_mutant(name: str, tmp: Path) -> dict:
         "-m",
         "not slow and not thorough",
     ]
-    # the update's own test files first, so that a caught mutant stops early; then the whole tier
+    # the update's and the loop's own test files first, so that a caught mutant stops early;
+    # then the whole tier
     for paths in (FIRST, ("tests",)):
         proc = subprocess.run([*fast, *paths], cwd=tree, env=env, capture_output=True, text=True)
         if proc.returncode:
@@ -141,16 +281,30 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="+", choices=list(MUTANTS), default=list(MUTANTS))
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--jobs", type=int, default=1, help="mutants run at once (each its own copy)")
     args = parser.parse_args()
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp_name:
-        for name in args.only:
-            rows.append(run_mutant(name, Path(tmp_name)))
-            r = rows[-1]
-            verdict = "caught" if r["caught"] else "SURVIVED"
-            print(f"{verdict:9} {r['mutant']:52} {r['seconds']:6.1f} s  {r['by']}", flush=True)
+    for name in args.only:  # every mutant's text is where it says, before anything runs
+        path, old, _ = MUTANTS[name]
+        if (ROOT / path).read_text().count(old) != 1:
+            raise SystemExit(f"mutant '{name}': its text is not in {path} exactly once")
+    threads = max(1, (os.cpu_count() or 1) // args.jobs) if args.jobs > 1 else None
+    t0 = time.perf_counter()
+
+    def one(name: str) -> dict:
+        r = run_mutant(name, Path(tmp_name), threads)
+        verdict = "caught" if r["caught"] else "SURVIVED"
+        print(f"{verdict:9} {r['mutant']:58} {r['seconds']:6.1f} s  {r['by']}", flush=True)
+        return r
+
+    with tempfile.TemporaryDirectory() as tmp_name, ThreadPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(one, args.only))
     survivors = [r["mutant"] for r in rows if not r["caught"]]
-    out = {"machine": {"cpu": cpu_model()}, "mutants": rows, "survivors": survivors}
+    out = {
+        "machine": {"cpu": cpu_model(), "jobs": args.jobs},
+        "wall_seconds": round(time.perf_counter() - t0, 1),
+        "mutants": rows,
+        "survivors": survivors,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(f"{len(rows) - len(survivors)} of {len(rows)} caught; wrote {args.out}")
