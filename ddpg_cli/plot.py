@@ -161,11 +161,39 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
     return rows
 
 
+def provenance_notes(table: dict[str, dict[str, list[Run]]]) -> list[str]:
+    """One line for each task's group whose runs trained on more than one commit or CPU, with
+    uncommitted changes, or without a provenance.json (runs from before it was written)."""
+    from ddpg_cli.runs import read_provenance
+
+    notes = []
+    for task in sorted(table):
+        for group in _order(list(table[task])):
+            runs = table[task][group]
+            entries = [read_provenance(r.path) for r in runs]
+            commits = sorted({(e["commit"] or "no git")[:7] for es in entries for e in es})
+            cpus = sorted({e["cpu"] for es in entries for e in es})
+            dirty = sum(any(e.get("dirty") for e in es) for es in entries)
+            unknown = sum(not es for es in entries)
+            parts = []
+            if len(commits) > 1:
+                parts.append(f"{len(commits)} commits ({', '.join(commits)})")
+            if len(cpus) > 1:
+                parts.append(f"{len(cpus)} CPUs ({', '.join(cpus)})")
+            if dirty:
+                parts.append(f"{dirty} of {len(runs)} runs with uncommitted changes")
+            if unknown and unknown < len(runs):
+                parts.append(f"{unknown} of {len(runs)} runs record no provenance")
+            if parts:
+                notes.append(f"{task} / {group}: " + "; ".join(parts))
+    return notes
+
+
 def _f(x: float, digits: int = 3) -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
 
 
-def write_scores(rows: list[dict], out_dir: Path) -> None:
+def write_scores(rows: list[dict], out_dir: Path, notes: list[str] | None = None) -> None:
     with (out_dir / "scores.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -187,6 +215,9 @@ def write_scores(rows: list[dict], out_dir: Path) -> None:
         "R_max = 1000 (dm_control), 0 (Pendulum-v1); R_random from uniform random "
         "actions."
     )
+    if notes:
+        lines += ["", "Groups of mixed provenance (each run's provenance.json):", ""]
+        lines += [f"- {note}" for note in notes]
     (out_dir / "scores.md").write_text("\n".join(lines) + "\n")
 
 
@@ -414,8 +445,11 @@ def plot(cfg) -> float:
     png = out_dir / "plot.png"
     draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title))
     rows = score_rows(table, randoms)
-    write_scores(rows, out_dir)
+    notes = provenance_notes(table)
+    write_scores(rows, out_dir, notes)
     print_scores(rows)
+    for note in notes:
+        console.print(f"[yellow]note:[/] mixed provenance: {note}")
     groups = {g for task in table.values() for g in task}
     pairs = parse_pairs(cfg.compare, groups)
     wrote = [png, out_dir / "scores.md", out_dir / "scores.csv"]

@@ -318,6 +318,71 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine()
 
 
+PROVENANCE_PACKAGES = ("torch", "mujoco", "dm-control", "numpy", "gymnasium", "hydra-core")
+
+
+def source_commit() -> tuple[str | None, bool | None]:
+    """The git commit of the ddpg source that is running, and whether its tracked files
+    differ from it (None, None: not a git checkout, e.g. an installed wheel)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent.parent
+    git = ["git", "-C", str(here)]
+    try:
+        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return None, None
+        changes = subprocess.run(
+            [*git, "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None, None
+    return head.stdout.strip(), bool(changes.stdout.strip()) if changes.returncode == 0 else None
+
+
+def provenance() -> dict:
+    """What this process trains with: the source's commit (and whether its tree was clean),
+    the CPU, Python and the versions of the packages a learning curve depends on."""
+    import sys
+    from importlib import metadata
+
+    commit, dirty = source_commit()
+    versions: dict[str, str | None] = {}
+    for name in PROVENANCE_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = None
+    versions["python"] = sys.version.split()[0]
+    return {"commit": commit, "dirty": dirty, "cpu": cpu_model(), "versions": versions}
+
+
+def record_provenance(run_dir: Path, frame: int) -> None:
+    """provenance.json: one entry for each time the run was (re)started, from `frame` on, with
+    `provenance()`; a resume on another commit or machine adds its own."""
+    import datetime
+
+    path = Path(run_dir) / "provenance.json"
+    entries = json.loads(path.read_text()) if path.is_file() else []
+    started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+    entries = [e for e in entries if e.get("from_frame", 0) < frame]  # a resume redoes what followed
+    entries.append({"from_frame": int(frame), "started": started, **provenance()})
+    text = json.dumps(entries, indent=1) + "\n"
+    replace_file(path, lambda f: f.write(text))
+
+
+def read_provenance(run_dir: Path) -> list[dict]:
+    """A run's provenance.json entries ([] for runs from before it was written)."""
+    path = Path(run_dir) / "provenance.json"
+    try:
+        return json.loads(path.read_text()) if path.is_file() else []
+    except (OSError, ValueError):
+        return []
+
+
 def write_status(run_dir: Path, status: str, **fields) -> None:
     """status.json: `running`, `done` or `failed` (with the error), replaced atomically, with
     the CPU that wrote it (a result's timings are that machine's)."""

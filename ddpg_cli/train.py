@@ -38,7 +38,7 @@ from ddpg_cli.evaluator import Evaluator
 from ddpg_cli.learner import Learner
 from ddpg_cli.metrics import Metrics, console, print_table, progress_bar, summary_table
 from ddpg_cli.run_state import Checkpoints, Stateful
-from ddpg_cli.runs import RunLock, record_frames, write_status
+from ddpg_cli.runs import RunLock, record_frames, record_provenance, write_status
 from ddpg_cli.runtime import (
     global_rng_state,
     resolve_device,
@@ -231,6 +231,7 @@ class Trainer:
         if resume:
             self.checkpoints.resume(self.device, self.run_dir, lambda: self.frame)
             self.resumed_from = self.frame
+        record_provenance(self.run_dir, self.frame)
         config = to_dict(self.cfg)
         self.metrics = Metrics(
             self.run_dir, self.cfg.logger, purge_step=self.frame + 1 if resume else None, config=config

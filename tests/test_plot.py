@@ -246,3 +246,36 @@ def test_a_task_with_too_few_runs_leaves_the_rows_across_tasks():
     only_thin = statistics_rows({}, {"A": {"t1": [0.9], "t2": [0.1]}}, [], reps=50)
     assert [(r["tasks"], r["runs"]) for r in only_thin["overall"]] == [("t1, t2", 1)]
     assert thin_intervals(only_thin) == ["A across t1, t2 (1 per task)"]
+
+
+def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_path):
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.plot import provenance_notes
+    from ddpg_cli.runs import Run
+
+    def run(name: str, *entries: dict) -> Run:
+        path = tmp_path / name
+        path.mkdir()
+        if entries:
+            (path / "provenance.json").write_text(json.dumps(list(entries)))
+        return Run(path, OmegaConf.create({"env": {"id": "cartpole-swingup"}}), [], {}, "done")
+
+    a = {"from_frame": 0, "commit": "a" * 40, "dirty": False, "cpu": "AMD EPYC"}
+    b = {**a, "commit": "b" * 40}
+    intel = {**a, "cpu": "Intel Xeon"}
+    table = {
+        "cartpole-swingup": {
+            "same": [run("s1", a), run("s2", a)],
+            "commits": [run("c1", a), run("c2", b)],
+            "resumed elsewhere": [run("r1", a, {**intel, "from_frame": 100}), run("r2", a)],
+            "dirty": [run("d1", {**a, "dirty": True}), run("d2", a)],
+            "old": [run("o1"), run("o2", a)],
+        }
+    }
+    notes = "\n".join(provenance_notes(table))
+    assert "/ same" not in notes
+    assert "commits: 2 commits (aaaaaaa, bbbbbbb)" in notes
+    assert "resumed elsewhere: 2 CPUs (AMD EPYC, Intel Xeon)" in notes
+    assert "dirty: 1 of 2 runs with uncommitted changes" in notes
+    assert "old: 1 of 2 runs record no provenance" in notes

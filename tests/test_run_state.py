@@ -4,7 +4,9 @@ in last.pt and restored, and a restored run draws what the run it came from woul
 from __future__ import annotations
 
 import csv
+import json
 import random
+import subprocess
 
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ import torch
 
 from ddpg_cli.agent.replay import FrameReplayBuffer
 from ddpg_cli.train import Trainer
-from tests.conftest import compose
+from tests.conftest import REPO, compose
 
 RUN = [
     "env=pendulum",
@@ -134,6 +136,13 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
         s.pop("wall_time")
     assert_same(*state)
     assert_same(whole.collector.buffer.state_arrays(), resumed.collector.buffer.state_arrays(), "buffer")
+    # each (re)start records what it ran on: this checkout's commit, the CPU, the versions
+    entries = json.loads((tmp_path / "cut" / "provenance.json").read_text())
+    assert [e["from_frame"] for e in entries] == [0, 200]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    commit = head.stdout.strip() if (REPO / ".git").exists() and head.returncode == 0 else None
+    assert {e["commit"] for e in entries} == {commit}
+    assert all(e["cpu"] and e["versions"]["torch"] == torch.__version__ for e in entries)
 
 
 def pixel_episode(env, rng, steps: int):
