@@ -106,6 +106,14 @@ class EpisodeStats:
     def next(self, frame: int, now: float) -> EpisodeStats:
         return EpisodeStats(frame, now, self.stats_sum.zero_())
 
+    def row(self, frame: int, now: float) -> dict:
+        """Its train row's return, length, rate and the mean losses of its updates."""
+        row = {"return": self.ret, "length": self.length}
+        row["sps"] = (frame - self.start_frame) / max(now - self.start_time, 1e-9)
+        if self.updates:
+            row |= dict(zip(STATS, (self.stats_sum / self.updates).tolist(), strict=True))
+        return row
+
 
 class StopRequest:
     """SIGINT, SIGTERM and SIGUSR1 (SLURM's pre-emption warning) ask the loop to stop after
@@ -258,17 +266,8 @@ class Trainer:
         now = time.perf_counter()
         ep = self.episode_now
         self.episode += 1
-        row = {
-            "frame": self.frame,
-            "kind": "train",
-            "episode": self.episode,
-            "wall_time": self.wall_offset + now - self._start,
-            "return": ep.ret,
-            "length": ep.length,
-            "sps": (self.frame - ep.start_frame) / max(now - ep.start_time, 1e-9),
-        }
-        if ep.updates:
-            row |= dict(zip(STATS, (ep.stats_sum / ep.updates).tolist(), strict=True))
+        row = {"frame": self.frame, "kind": "train", "episode": self.episode}
+        row |= {"wall_time": self.wall_offset + now - self._start, **ep.row(self.frame, now)}
         self.metrics.write(row)
         self.checkpoints.guard(self.frame, row)
         self.last_ep_return = f"{ep.ret:.1f}"
