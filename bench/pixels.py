@@ -7,7 +7,10 @@ Each `--rev` is checked out (git worktree, removed after) and run with this venv
 (PYTHONPATH), so the rows differ by the project's code alone; the defaults are the steps of
 the pixel speed work: `before` (0c0d7e2, every physics frame rendered, NCHW convolutions),
 `render_once` (6fc23ff: only the frame the agent sees is rendered, one camera kept). `now` is
-this checkout, and `now_compiled` the same with agent.update=compiled. Rows alternate within
+this checkout (the paper's observation, env.pixel_obs=repeat: every physics frame rendered),
+`now_stack` the same with env.pixel_obs=stack (only each agent step's last frame rendered,
+what the earlier commits observe), and `now_compiled` with agent.update=compiled; `--only`
+runs some of the rows. Rows alternate within
 each pair in fresh processes, one torch thread, `taskset` to core 0. Frames/s is
 bench/population.py's window: 4000 frames, 1000 of warm-up, measured from the end of the
 first episode after warm-up (frame 2000) to the end, so start-up, warm-up and the final
@@ -43,6 +46,8 @@ RESULTS = ROOT / "bench" / "results" / "pixels.json"
 TIMING = {"cartpole_balance": (1000, 4000, 1000)}  # frames per episode, frames to run, warm-up
 PIXELS = ("variant=pixels",)
 REVS = {"before": "0c0d7e2", "render_once": "6fc23ff"}
+ROWS = {"now": (), "now_stack": ("env.pixel_obs=stack",), "now_compiled": ("agent.update=compiled",)}
+"""This checkout's rows: their overrides beside variant=pixels."""
 
 
 def median_ms(f, n: int, repeats: int = 5) -> float:
@@ -166,6 +171,7 @@ def main() -> None:
         help="an earlier commit to run beside this checkout (default: before, render_once)",
     )
     parser.add_argument("--out", type=Path, default=RESULTS)
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="the rows to run (revs and ROWS)")
     parser.add_argument("--profile-only", action="store_true", help="redo OUT's profile, not its rows")
     args = parser.parse_args()
     import torch
@@ -183,19 +189,23 @@ def main() -> None:
         return
 
     revs = dict(r.split("=", 1) for r in args.rev) if args.rev else REVS
-    names = [*revs, "now", "now_compiled"]
+    rows = dict(ROWS)
+    if args.only:
+        revs = {k: v for k, v in revs.items() if k in args.only}
+        rows = {k: v for k, v in rows.items() if k in args.only}
+    names = [n for n in args.only if n in revs or n in rows] if args.only else [*revs, *rows]
     fps: dict[str, list[float]] = {name: [] for name in names}
     cpu_fps: dict[str, list[float]] = {name: [] for name in names}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        sources: dict[str, Path | None] = {name: worktree(rev, tmp) for name, rev in revs.items()}
-        sources |= {"now": ROOT, "now_compiled": ROOT}  # this checkout, wherever it lies
+        # the revs in worktrees; this checkout's rows from wherever it lies; in the order of names
+        sources: dict[str, Path | None] = {n: worktree(revs[n], tmp) if n in revs else ROOT for n in names}
         runs = tmp / "runs"
         runs.mkdir()
         try:
             for _ in range(args.pairs):
                 for name, source in sources.items():
-                    extra = ("agent.update=compiled",) if name == "now_compiled" else ()
+                    extra = rows.get(name, ())
                     window, cpu = run_timed("cartpole_balance", 1, runs, (*PIXELS, *extra), TIMING, source)
                     fps[name].append(window)
                     cpu_fps[name].append(TIMING["cartpole_balance"][1] / cpu)
@@ -205,7 +215,7 @@ def main() -> None:
                     )
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
-    first = next(iter(revs))
+    first = names[0]  # the ratios' base: the first row (--only's first)
     out: dict = {
         "machine": {"cpu": cpu_model(), "torch": torch.__version__},
         "task": "cartpole_balance",
