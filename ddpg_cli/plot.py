@@ -469,6 +469,9 @@ def plot(cfg) -> float:
         if draw_profiles(norm, out_dir / "profile.png"):
             wrote.append(out_dir / "profile.png")
         if keys == ["variant"] and table1.applies(groups):
-            wrote += table1.write(table, randoms, out_dir)
+            with console.status(
+                "Table 1 and the claims' verdicts (bootstrap intervals, each task left out in turn)"
+            ):
+                wrote += table1.write(table, randoms, out_dir)
     console.print(f"wrote {', '.join(str(p) for p in wrote)}")
     return float(len(runs))

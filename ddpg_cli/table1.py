@@ -15,7 +15,10 @@ both have (pixel runs may be shorter), with the ratio's interval. A claim holds 
 interval lies above 0.5, is reversed when it lies below, and is not shown otherwise; a cell
 with fewer than 3 runs a task gives no verdict, and "all tasks" means those where both
 variants have 3 runs (while any has). A per-task verdict where neither variant's IQM interval
-lies above the random level says so ("neither above random"): P then compares noise.
+lies above the random level says so ("neither above random"): P then compares noise, and the
+task stays out of the row over all tasks (which names it). Over all tasks a verdict also says
+how robust it is: each leave-one-task-out interval, "holds, resting on <task>" where dropping
+that task puts the lower bound at or below 0.5, and the tasks where the pair holds alone.
 """
 
 from __future__ import annotations
@@ -124,48 +127,83 @@ def table_rows(s: Scores, reps: int) -> list[dict]:
     return rows
 
 
-def claim_rows(s: Scores, reps: int) -> list[dict]:
-    """(a) and (b): P(A > B) per task and over the tasks both groups have."""
+def robust_verdict(low: float, high: float, runs: int, left_one_out: dict[str, tuple[float, float]]) -> str:
+    """verdict(), and for one over several tasks whether it stands with any one task left out:
+    "holds, resting on <task>" where leaving that task out puts the lower bound at or below
+    0.5 (the mirror for "reversed")."""
+    said = verdict(low, high, runs)
+    if said == "holds":
+        carriers = [t for t, (lo, _) in left_one_out.items() if lo <= 0.5]
+    elif said.startswith("reversed"):
+        carriers = [t for t, (_, hi) in left_one_out.items() if hi >= 0.5]
+    else:
+        return said
+    return f"{said}, resting on {', '.join(carriers)}" if carriers else said
+
+
+def _improvement(s, a: str, b: str, tasks: list[str], reps: int) -> tuple[float, float, float, int]:
     from ddpg_cli import stats
 
+    x = stats.complete([s.finals(t, a) for t in tasks])
+    y = stats.complete([s.finals(t, b) for t in tasks])
+    return (*stats.improvement_ci(x, y, reps), min(x.shape[0], y.shape[0]))
+
+
+def _task_row(s, a: str, b: str, task: str, reps: int) -> dict:
+    """P(A > B) on one task, with whether each group's IQM interval lies above random: a P
+    between two groups that both stay at the random level compares noise."""
+    from ddpg_cli import stats
+
+    p, low, high, runs = _improvement(s, a, b, [task], reps)
+    learnt = {g: stats.iqm_ci(stats.complete([s.finals(task, g)]), reps)[1] > 0 for g in (a, b)}
+    said = verdict(low, high, runs)
+    if not any(learnt.values()):
+        said += "; neither above random"
+    row = {"where": task, "tasks": [task], "p": p, "low": low, "high": high, "runs": runs}
+    return row | {"above_random": learnt, "verdict": said}
+
+
+def _all_row(s, a: str, b: str, per_task: list[dict], reps: int) -> dict | None:
+    """P(A > B) over the tasks where both have enough runs (stats.sampled) and either group
+    is above random, with each leave-one-task-out interval and the tasks it holds on alone."""
+    from ddpg_cli import stats
+
+    common = [r["where"] for r in per_task]
+    every = stats.sampled({t: min(len(s.finals(t, a)), len(s.finals(t, b))) for t in common})
+    flat = [r["where"] for r in per_task if r["where"] in every and not any(r["above_random"].values())]
+    tasks = [t for t in every if t not in flat]
+    if not tasks:
+        return None
+    p, low, high, runs = _improvement(s, a, b, tasks, reps)
+    loo = {}
+    if len(tasks) >= 3:
+        loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}
+    alone = [r["where"] for r in per_task if r["where"] in tasks and r["verdict"] == "holds"]
+    row = {"where": ALL, "tasks": tasks, "p": p, "low": low, "high": high, "runs": runs}
+    lows = [lo for lo, _ in loo.values()]
+    return row | {
+        "above_random": None,
+        "left_out": flat,
+        "left_one_out": {t: list(v) for t, v in loo.items()},
+        "loo_low_range": [min(lows), max(lows)] if lows else None,
+        "holds_alone_on": alone,
+        "verdict": robust_verdict(low, high, runs, loo),
+    }
+
+
+def claim_rows(s: Scores, reps: int) -> list[dict]:
+    """(a) and (b): P(A > B) per task and over the tasks both groups have (those where
+    neither is above random left out, and named)."""
     out = []
     for key, text, pairs in CLAIMS:
         for a, b in pairs:
             common = [t for t in s.tasks if s.finals(t, a) and s.finals(t, b)]
-            if not common:
-                continue
-            # over all tasks: those where both have enough runs, while any has (stats.sampled)
-            every = stats.sampled({t: min(len(s.finals(t, a)), len(s.finals(t, b))) for t in common})
-            for where in [ALL, *common] if len(common) > 1 else common:
-                tasks = every if where == ALL else [where]
-                x = stats.complete([s.finals(t, a) for t in tasks])
-                y = stats.complete([s.finals(t, b) for t in tasks])
-                p, low, high = stats.improvement_ci(x, y, reps)
-                runs = min(x.shape[0], y.shape[0])
-                # on one task: whether each group's IQM interval lies above random; a P
-                # between two groups that both stay at the random level compares noise
-                learnt = (
-                    None if where == ALL else {g: stats.iqm_ci(m, reps)[1] > 0 for g, m in ((a, x), (b, y))}
-                )
-                said = verdict(low, high, runs)
-                if learnt is not None and not any(learnt.values()):
-                    said += "; neither above random"
-                out.append(
-                    {
-                        "claim": key,
-                        "text": text,
-                        "a": a,
-                        "b": b,
-                        "where": where,
-                        "tasks": tasks,
-                        "p": p,
-                        "low": low,
-                        "high": high,
-                        "runs": runs,
-                        "above_random": learnt,
-                        "verdict": said,
-                    }
-                )
+            per_task = [_task_row(s, a, b, t, reps) for t in common]
+            rows = per_task
+            if len(common) > 1:
+                over = _all_row(s, a, b, per_task, reps)
+                rows = ([over] if over else []) + per_task
+            out += [{"claim": key, "text": text, "a": a, "b": b, **r} for r in rows]
     return out
 
 
@@ -232,16 +270,31 @@ def table_markdown(rows: list[dict]) -> list[str]:
     return lines
 
 
+def _robustness(r: dict) -> str:
+    """An over-all row's leave-one-task-out lower bounds and the tasks it holds on alone."""
+    if r["where"] != ALL:
+        return "- | -"
+    span = r["loo_low_range"]
+    loo = f"[{span[0]:.2f}, {span[1]:.2f}]" if span else "- (fewer than 3 tasks)"
+    alone = r["holds_alone_on"]
+    return f"{loo} | {len(alone)} of {len(r['tasks'])}" + (f" ({', '.join(alone)})" if alone else "")
+
+
 def verdict_markdown(claims: list[dict], pixels: list[dict]) -> list[str]:
     lines = [
-        "| claim | A | B | where | runs per task | P(A > B) | 95% CI | verdict |",
-        "|---|---|---|---|---|---|---|---|",
+        "| claim | A | B | where | runs per task | P(A > B) | 95% CI | leave-one-task-out lower "
+        "bounds | holds alone on | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in claims:
-        where = f"{ALL} ({', '.join(r['tasks'])})" if r["where"] == ALL else r["where"]
+        where = r["where"]
+        if where == ALL:
+            where = f"{ALL} ({', '.join(r['tasks'])})"
+            if r["left_out"]:
+                where += f"; left out, neither above random: {', '.join(r['left_out'])}"
         lines.append(
             f"| ({r['claim']}) {r['text']} | {r['a']} | {r['b']} | {where} | {r['runs']} | "
-            f"{r['p']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | {r['verdict']} |"
+            f"{r['p']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | {_robustness(r)} | {r['verdict']} |"
         )
     if pixels:
         lines += [
@@ -285,7 +338,11 @@ def write(
         "(final normalised score), averaged over the tasks named; 95% stratified bootstrap "
         "interval. A claim holds when the interval lies above 0.5; fewer than 3 runs a task give "
         'no verdict, and all tasks are those where both have 3 runs. On one task, "neither above '
-        "random\": neither group's IQM interval lies above the random level, so P compares noise.\n\n"
+        "random\": neither group's IQM interval lies above the random level, so P compares noise; "
+        "such tasks stay out of the row over all tasks, which names them. Over all tasks, the "
+        "leave-one-task-out lower bounds are the lowest and highest lower bound with one task "
+        'dropped; "holds, resting on T" where dropping T puts the lower bound at or below 0.5; '
+        "holds alone on: the tasks where the pair holds on its own.\n\n"
         + "\n".join(verdict_markdown(claims, pixels))
         + "\n"
     )

@@ -163,3 +163,42 @@ def test_a_verdict_between_two_groups_at_the_random_level_says_so():
     assert one_learnt["verdict"] == "holds"
     assert rows[("target_bn", "dpg_bn", "flat")]["above_random"]["target_bn"]  # 0.01-0.03 is above
     assert rows[("target", "dpg", table1.ALL)]["above_random"] is None
+
+
+def test_a_verdict_over_all_tasks_says_whether_it_rests_on_one():
+    """`holds` only where every leave-one-task-out lower bound stays above 0.5; otherwise
+    "holds, resting on" the tasks whose removal breaks it (and the mirror for reversed)."""
+    robust = table1.robust_verdict
+    assert robust(0.6, 0.9, 3, {"a": (0.55, 0.9), "b": (0.52, 0.8)}) == "holds"
+    assert robust(0.6, 0.9, 3, {"a": (0.45, 0.9), "b": (0.52, 0.8)}) == "holds, resting on a"
+    assert robust(0.1, 0.4, 3, {"a": (0.1, 0.55)}).startswith("reversed") and "resting on a" in robust(
+        0.1, 0.4, 3, {"a": (0.1, 0.55)}
+    )
+    assert robust(0.4, 0.7, 3, {"a": (0.6, 0.9)}).startswith("not shown")
+    assert robust(0.6, 0.9, 3, {}) == "holds"  # fewer than 3 tasks: nothing to leave out
+
+
+def test_the_row_over_all_tasks_leaves_out_flat_tasks_and_reports_leave_one_out():
+    pytest.importorskip("rliable")
+    noise = [-0.002, 0.0, 0.001]
+    s = _Finals(
+        {
+            "a": {"target_bn": [0.8, 0.9, 0.85], "dpg_bn": [0.1, 0.2, 0.15]},
+            "b": {"target_bn": [0.5, 0.55, 0.6], "dpg_bn": [0.52, 0.5, 0.58]},
+            "c": {"target_bn": [0.3, 0.31, 0.29], "dpg_bn": [0.32, 0.3, 0.28]},
+            "flat": {"target_bn": noise, "dpg_bn": [0.001, -0.001, 0.0]},
+        }
+    )
+    rows = table1.claim_rows(s, reps=200)
+    over = next(r for r in rows if r["where"] == table1.ALL)
+    assert over["tasks"] == ["a", "b", "c"] and over["left_out"] == ["flat"]
+    assert set(over["left_one_out"]) == {"a", "b", "c"} and over["holds_alone_on"] == ["a"]
+    lows = [lo for lo, _ in over["left_one_out"].values()]
+    assert over["loo_low_range"] == [min(lows), max(lows)]
+    assert over["left_one_out"]["a"][0] < 0.5 < over["left_one_out"]["c"][0]  # a carries it
+    loo = {t: tuple(v) for t, v in over["left_one_out"].items()}
+    assert over["verdict"] == table1.robust_verdict(over["low"], over["high"], over["runs"], loo)
+    assert over["verdict"].startswith("not shown")  # 0.70 [0.46, 0.89] over a, b, c
+    assert [r["where"] for r in rows] == [table1.ALL, "a", "b", "c", "flat"]
+    text = "\n".join(table1.verdict_markdown(rows, []))
+    assert "left out, neither above random: flat" in text and "1 of 3 (a)" in text
