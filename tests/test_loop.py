@@ -219,3 +219,45 @@ def test_agent_gamma_is_the_one_discount_of_the_bellman_target(tmp_path, gamma, 
     y = q - td_error
     want = batch["reward"] + gamma ** torch.round(m) * (1 - batch["terminated"]) * next_q
     torch.testing.assert_close(y, want, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.thorough
+@pytest.mark.parametrize("mode", ["repeat", "stack"])
+def test_a_pixel_run_stopped_mid_episode_stores_what_the_env_gave_when_resumed(tmp_path, mode):
+    """variant=pixels through the Trainer: stopped 500 frames into its second episode, then
+    resumed (a new episode); every transition the frame replay gives back is one the env gave,
+    in both observations. Collection only (no update before frame 10^6): the replay is the
+    subject."""
+    overrides = [
+        "variant=pixels",
+        "env=cartpole_balance",
+        f"env.pixel_obs={mode}",
+        "agent.warmup_frames=1000000",
+        "buffer.capacity=2000",
+        "eval.every=100000",
+        "eval.episodes=1",
+        "checkpoint.every=100000",
+        "logger.progress=false",
+        "logger.tensorboard=false",
+    ]
+    episodes: list = []
+    first = recorded(Trainer(compose([*overrides, "train.frames=1500"]), tmp_path), episodes)
+    first.run()
+    assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)["mid_episode"]
+    resumed = recorded(Trainer(compose([*overrides, "train.frames=2100"]), tmp_path), episodes)
+    resumed.run(resume=True)
+    truth = {}
+    for episode in episodes:
+        for t, (_action, reward, _, _) in enumerate(episode["steps"]):
+            truth.setdefault(episode["obs"][t].tobytes(), []).append((episode["obs"][t + 1], reward))
+    buffer = resumed.collector.buffer
+    slots = np.flatnonzero(buffer.valid)
+    assert len(slots) == sum(len(e["steps"]) for e in episodes) == 334 + 167 + 200
+    for slot in slots:
+        nxt = np.array([(slot + 1) % buffer.capacity])
+        obs = buffer._stack(np.array([slot]), buffer.back[[slot]])[0]
+        next_obs = buffer._stack(nxt, buffer.back[nxt])[0]
+        assert any(
+            np.array_equal(next_obs, want) and buffer.reward[slot] == np.float32(r)
+            for want, r in truth[obs.tobytes()]
+        ), f"slot {slot}: a transition the env never gave"
