@@ -56,6 +56,17 @@ def recorded(trainer: Trainer, episodes: list) -> Trainer:
     return trainer
 
 
+def stopped_mid_episode_then_resumed(overrides, run_dir, stop: int, total: int, episodes: list) -> Trainer:
+    """A run to `stop` frames (mid-episode: last.pt says so), then resumed to `total`; both
+    parts' episodes recorded into `episodes`. Returns the resumed Trainer."""
+    first = recorded(Trainer(compose([*overrides, f"train.frames={stop}"]), run_dir), episodes)
+    first.run()
+    assert torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["mid_episode"]
+    resumed = recorded(Trainer(compose([*overrides, f"train.frames={total}"]), run_dir), episodes)
+    resumed.run(resume=True)
+    return resumed
+
+
 def stored(buffer) -> list[tuple]:
     """The buffer's transitions, oldest first (no wrap-around in these runs)."""
     n = len(buffer)
@@ -98,11 +109,7 @@ def test_what_the_loop_stores_is_what_the_env_gave_across_a_stop_mid_episode(tmp
     mid-episode); the resumed run starts a new episode. No stored transition joins two."""
     overrides = [*SMALL, f"buffer.n_step={n_step}"]
     episodes: list = []
-    first = recorded(Trainer(compose([*overrides, "train.frames=300"]), tmp_path), episodes)
-    first.run()
-    assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)["mid_episode"]
-    resumed = recorded(Trainer(compose([*overrides, "train.frames=500"]), tmp_path), episodes)
-    resumed.run(resume=True)
+    resumed = stopped_mid_episode_then_resumed(overrides, tmp_path, 300, 500, episodes)
     assert [len(e["steps"]) for e in episodes] == [200, 100, 200]
     buffer = resumed.collector.buffer
     assert len(buffer) == 500
@@ -241,11 +248,7 @@ def test_a_pixel_run_stopped_mid_episode_stores_what_the_env_gave_when_resumed(t
         "logger.tensorboard=false",
     ]
     episodes: list = []
-    first = recorded(Trainer(compose([*overrides, "train.frames=1500"]), tmp_path), episodes)
-    first.run()
-    assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)["mid_episode"]
-    resumed = recorded(Trainer(compose([*overrides, "train.frames=2100"]), tmp_path), episodes)
-    resumed.run(resume=True)
+    resumed = stopped_mid_episode_then_resumed(overrides, tmp_path, 1500, 2100, episodes)
     truth = {}
     for episode in episodes:
         for t, (_action, reward, _, _) in enumerate(episode["steps"]):
