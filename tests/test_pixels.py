@@ -101,12 +101,14 @@ def test_paper_observation_is_the_three_renders_of_one_repeated_step():
         renders[0] = 0
         obs, reward, terminated, truncated, info = env.step(action)
         assert renders[0] == info["frames"]
+        checked = step % 23 == 0 or step >= 332  # the last step observes 2 frames of the one before
         total = 0.0
         for _ in range(info["frames"]):
             total += dm_env.step(rescale_action(action, low, high)).reward
-            history.append(drawn())
+            if checked:  # dm_control's own drawing is the slow part: only where compared
+                history.append(drawn())
         assert reward == total
-        if step % 23 == 0 or truncated:
+        if checked and step != 332:
             np.testing.assert_array_equal(obs, np.concatenate(history[-3:]))
     assert truncated and info["frames"] == 1
     assert not np.array_equal(obs[0:3], obs[6:9])  # distinct frames, 1 physics frame apart
@@ -170,11 +172,10 @@ def test_action_repeat_renders_only_the_observed_frame_and_the_frames_are_unchan
         total = 0.0
         for _ in range(info["frames"]):
             time_step = dm_env.step(rescale_action(action, low, high))
-            frame = drawn()
             total += time_step.reward
         assert reward == total
         if step % 37 == 0 or truncated:
-            np.testing.assert_array_equal(obs[6:9], frame)
+            np.testing.assert_array_equal(obs[6:9], drawn())
     assert truncated and info["frames"] == 1
 
 
