@@ -1,0 +1,12 @@
+- env=cartpole_balance
+- variant=pixels
+- network.bn_output=true
+- seed=301
+- train.frames=40000
+- eval.every=20000
+- eval.episodes=10
+- checkpoint.every=100000
+- checkpoint.buffer=false
+- logger.progress=false
+- logger.tensorboard=false
+- threads=1
