@@ -326,18 +326,17 @@ def source_commit() -> tuple[str | None, bool | None]:
     differ from it (None, None: not a git checkout, e.g. an installed wheel)."""
     import subprocess
 
+    # run in the source's directory, not with `git -C <path>`: the tests' guard against
+    # unmarked ddpg subprocesses refuses any argument naming a directory called ddpg
     here = Path(__file__).resolve().parent.parent
-    git = ["git", "-C", str(here)]
     try:
-        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10
+        )
         if head.returncode != 0:
             return None, None
-        changes = subprocess.run(
-            [*git, "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-        )
+        status = ["git", "status", "--porcelain", "--untracked-files=no"]
+        changes = subprocess.run(status, cwd=here, capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.TimeoutExpired):
         return None, None
     return head.stdout.strip(), bool(changes.stdout.strip()) if changes.returncode == 0 else None
