@@ -16,7 +16,7 @@ from ddpg_cli.agent.ddpg import DDPG
 from ddpg_cli.agent.noise import make_noise, make_schedule
 from ddpg_cli.agent.replay import make_buffer
 from ddpg_cli.config import TrainConfig
-from ddpg_cli.envs import env_rng_state, replay_frame_stack, set_env_rng_state
+from ddpg_cli.envs import env_rng_state, env_shapes, replay_frame_stack, set_env_rng_state
 
 
 class Collector:
@@ -24,10 +24,7 @@ class Collector:
 
     def __init__(self, cfg: TrainConfig, env, agent: DDPG) -> None:
         self.env, self.agent = env, agent
-        obs_space, act_space = env.observation_space, env.action_space
-        assert obs_space.shape is not None and act_space.shape is not None
-        self.obs_shape = tuple(obs_space.shape)
-        self.act_dim = int(act_space.shape[0])
+        self.obs_shape, self.act_dim = env_shapes(env)
         self.noise = make_noise(cfg.noise, self.act_dim, cfg.seed + 1)
         self.noise_schedule = make_schedule(cfg.noise)
         self.buffer = make_buffer(
@@ -35,7 +32,7 @@ class Collector:
             self.obs_shape,
             self.act_dim,
             cfg.seed + 2,
-            obs_space.dtype,
+            env.observation_space.dtype,
             frame_stack=replay_frame_stack(cfg.env),
             gamma=float(cfg.agent.gamma),
         )

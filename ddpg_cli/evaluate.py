@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import build_agent
 from ddpg_cli.config import TrainConfig, load_train_config
-from ddpg_cli.envs import make_env
+from ddpg_cli.envs import env_shapes, make_env
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, summary_table
 from ddpg_cli.rollout import run_episodes
@@ -32,9 +32,8 @@ def stored_config(data: dict, env_overrides) -> TrainConfig:
 
 
 def check_shapes(data: dict, env) -> None:
-    obs_shape = list(env.observation_space.shape)
-    act_dim = int(env.action_space.shape[0])
-    if obs_shape != list(data["obs_shape"]) or act_dim != int(data["act_dim"]):
+    obs_shape, act_dim = env_shapes(env)
+    if list(obs_shape) != list(data["obs_shape"]) or act_dim != int(data["act_dim"]):
         raise UserError(
             f"checkpoint expects observations {tuple(data['obs_shape'])} and {data['act_dim']} "
             f"action dims; env gives {tuple(obs_shape)} and {act_dim}"

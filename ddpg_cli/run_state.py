@@ -101,11 +101,11 @@ class Checkpoints:
             self.buffer.load_state_arrays(arrays)
         return data
 
-    def resume(self, device, run_dir: Path, frame_of) -> int:
+    def resume(self, device, run_dir: Path) -> int:
         """Restore, then cut metrics.csv back to the checkpoint's frame and clear partial
         writes (under the run's lock); says what it did. Returns the frames redone."""
         data = self.restore(device)
-        frame = frame_of()
+        frame = int(data["step"])
         redone = truncate_metrics(run_dir / "metrics.csv", frame)
         note = (
             ""

@@ -33,7 +33,7 @@ from ddpg_cli import checkpoint
 from ddpg_cli.agent.ddpg import STATS, build_agent
 from ddpg_cli.collector import Collector
 from ddpg_cli.config import TrainConfig, to_dict
-from ddpg_cli.envs import make_env
+from ddpg_cli.envs import env_shapes, make_env
 from ddpg_cli.evaluator import Evaluator
 from ddpg_cli.learner import Learner
 from ddpg_cli.metrics import Metrics, console, print_table, progress_bar, summary_table
@@ -163,9 +163,7 @@ class Trainer:
         seed_everything(cfg.seed)
         env = make_env(cfg.env, cfg.seed)
         eval_env = make_env(cfg.env, cfg.seed, evaluation=True)
-        obs_space, act_space = env.observation_space, env.action_space
-        assert obs_space.shape is not None and act_space.shape is not None
-        obs_shape, act_dim = tuple(obs_space.shape), int(act_space.shape[0])
+        obs_shape, act_dim = env_shapes(env)
         self.agent = build_agent(cfg, obs_shape, act_dim, self.device)
         self.collector = Collector(cfg, env, self.agent)
         self.learner = Learner(cfg, self.agent, self.collector.buffer, self.device)
@@ -173,7 +171,7 @@ class Trainer:
         header = {
             "config": to_dict(cfg),
             "obs_shape": list(obs_shape),
-            "obs_dtype": str(obs_space.dtype),
+            "obs_dtype": str(env.observation_space.dtype),
             "act_dim": act_dim,
             "versions": checkpoint.package_versions(),
         }
@@ -237,7 +235,7 @@ class Trainer:
     def start(self, resume: bool, stop: StopRequest) -> None:
         """What comes before the first step: the checkpoint (resume), the metrics sinks."""
         if resume:
-            self.checkpoints.resume(self.device, self.run_dir, lambda: self.frame)
+            self.checkpoints.resume(self.device, self.run_dir)
             self.resumed_from = self.frame
         record_provenance(self.run_dir, self.frame)
         config = to_dict(self.cfg)

@@ -117,7 +117,7 @@ class NStep:
 
     def push(self, obs, action, reward: float, next_obs, terminated: bool, done: bool):
         self.pending.append((obs, action, float(reward)))
-        self.last_next_obs = np.array(next_obs)
+        self.last_next_obs = next_obs  # a reference, as `pending` keeps its observations
         out = []
         if done:
             while self.pending:

@@ -177,6 +177,13 @@ def make_env(env_cfg: EnvConfig, run_seed: int, evaluation: bool = False) -> gym
     return env
 
 
+def env_shapes(env: gym.Env) -> tuple[tuple[int, ...], int]:
+    """An env's observation shape and action dimension (what the agent is built for)."""
+    obs_shape, act_shape = env.observation_space.shape, env.action_space.shape
+    assert obs_shape is not None and act_shape is not None
+    return tuple(obs_shape), int(act_shape[0])
+
+
 def replay_frame_stack(env_cfg: EnvConfig) -> int | None:
     """How many of an observation's frames the pixel replay rebuilds from single stored
     frames (None: flat states). With `stack` consecutive observations share all but one
