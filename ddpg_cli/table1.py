@@ -149,13 +149,17 @@ def _improvement(s, a: str, b: str, tasks: list[str], reps: int) -> tuple[float,
     return (*stats.improvement_ci(x, y, reps), min(x.shape[0], y.shape[0]))
 
 
-def _task_row(s, a: str, b: str, task: str, reps: int) -> dict:
-    """P(A > B) on one task, with whether each group's IQM interval lies above random: a P
-    between two groups that both stay at the random level compares noise."""
+def _task_row(s, a: str, b: str, task: str, reps: int, above: dict) -> dict:
+    """P(A > B) on one task, with whether each group's IQM interval lies above random (from
+    `above`, filled as groups are met: a group is in two pairs): a P between two groups that
+    both stay at the random level compares noise."""
     from ddpg_cli import stats
 
     p, low, high, runs = _improvement(s, a, b, [task], reps)
-    learnt = {g: stats.iqm_ci(stats.complete([s.finals(task, g)]), reps)[1] > 0 for g in (a, b)}
+    for g in (a, b):
+        if (task, g) not in above:
+            above[task, g] = stats.iqm_ci(stats.complete([s.finals(task, g)]), reps)[1] > 0
+    learnt = {g: above[task, g] for g in (a, b)}
     said = verdict(low, high, runs)
     if not any(learnt.values()):
         said += "; neither above random"
@@ -195,10 +199,11 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
     """(a) and (b): P(A > B) per task and over the tasks both groups have (those where
     neither is above random left out, and named)."""
     out = []
+    above: dict[tuple[str, str], bool] = {}  # (task, group): its IQM interval above random
     for key, text, pairs in CLAIMS:
         for a, b in pairs:
             common = [t for t in s.tasks if s.finals(t, a) and s.finals(t, b)]
-            per_task = [_task_row(s, a, b, t, reps) for t in common]
+            per_task = [_task_row(s, a, b, t, reps, above) for t in common]
             rows = per_task
             if len(common) > 1:
                 over = _all_row(s, a, b, per_task, reps)
