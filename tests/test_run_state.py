@@ -3,7 +3,6 @@ in last.pt and restored, and a restored run draws what the run it came from woul
 
 from __future__ import annotations
 
-import csv
 import json
 import random
 import subprocess
@@ -14,7 +13,7 @@ import torch
 
 from ddpg_cli.agent.replay import FrameReplayBuffer
 from ddpg_cli.train import Trainer
-from tests.conftest import REPO, compose
+from tests.conftest import REPO, compose, curve
 
 RUN = [
     "env=pendulum",
@@ -126,11 +125,8 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
     resumed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
     resumed.run(resume=True)
 
-    def rows(run):
-        with (tmp_path / run / "metrics.csv").open() as f:
-            return [{k: v for k, v in r.items() if k not in ("wall_time", "sps")} for r in csv.DictReader(f)]
-
-    assert rows("cut") == rows("whole") and len(rows("whole")) == 6  # 2 episodes, 4 evals
+    assert curve(tmp_path / "cut") == curve(tmp_path / "whole")
+    assert len(curve(tmp_path / "whole")) == 6  # 2 episodes, 4 evals
     state = [t.checkpoints.state() for t in (whole, resumed)]
     for s in state:
         s.pop("wall_time")
