@@ -22,12 +22,13 @@ $(STAMP): pyproject.toml
 train: install
 	$(BIN)/ddpg train env=cartpole_swingup $(ARGS)
 
+# tests/test_slurm.py starts a one-node SLURM where it can (root, apt-get) and skips where not
 test: install
-	$(BIN)/python -m pytest -n auto $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n auto --dist loadgroup $(PYTEST_ARGS)
 
 # no learning checks, no ddpg subprocesses, no long checks (`thorough`); on every core
 test-fast: install
-	$(BIN)/python -m pytest -n auto -m "not slow and not thorough" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -n auto --dist loadgroup -m "not slow and not thorough" $(PYTEST_ARGS)
 
 # about 4 minutes: fails if preset=tuned or preset=td3 stops learning cartpole_swingup
 check-tuned: install

@@ -24,21 +24,46 @@ def _train(cfg) -> float:
 
     from ddpg_cli.population import is_population, train_population
     from ddpg_cli.runs import resume_config
-    from ddpg_cli.train import train
+    from ddpg_cli.train import pass_on_preemption, train
 
     def launch(cfg, run_dir: Path, resume: bool = False) -> float:
         return (train_population if is_population(cfg) else train)(cfg, run_dir, resume)
 
     if cfg.resume:
         cfg = resume_config(cfg, list(HydraConfig.get().overrides.task))
-        return launch(cfg, Path(cfg.resume), resume=True)
+        value = launch(cfg, Path(cfg.resume), resume=True)
+        pass_on_preemption()
+        return value
     hydra_cfg = HydraConfig.get()
     if cfg.logger.wandb and cfg.logger.wandb_group is None and hydra_cfg.mode == RunMode.MULTIRUN:
         cfg.logger.wandb_group = str(hydra_cfg.sweep.dir)  # a -m sweep is one W&B group
     run_dir = _run_dir()
-    value = launch(cfg, run_dir)
+    value = _sweep_job(cfg, run_dir, launch) if _multirun() else launch(cfg, run_dir)
+    pass_on_preemption()  # under SLURM: submitit requeues the job, which continues the run
     _stop_a_local_sweep_when_interrupted(hydra_cfg, run_dir)
     return value
+
+
+def _sweep_job(cfg, run_dir: Path, launch: Callable) -> float:
+    """A sweep job continues a run its directory already holds (a requeued SLURM job, the same
+    sweep started again), returns a finished one's value without training it again, and
+    otherwise trains afresh. A copy of a job still running elsewhere is refused by the run
+    lock, before anything is touched."""
+    from ddpg_cli.metrics import console
+    from ddpg_cli.population import member_dirs
+    from ddpg_cli.runs import what_a_sweep_job_finds
+
+    found, fields = what_a_sweep_job_finds(run_dir, member_dirs(run_dir))
+    if found == "done":
+        key = "best_eval" if cfg.train.objective == "best" else "final_eval"
+        value = fields.get(key, fields.get("mean_eval"))
+        console.print(f"{run_dir} is already done ({fields.get('frames')} frames): not trained again")
+        return math.nan if value is None else float(value)
+    if found == "continue":
+        at = f"frame {fields['frames']:,}" if fields.get("frames") else "its last checkpoint"
+        console.print(f"{run_dir}: an earlier job stopped at {at} ({fields.get('status')}); continuing it")
+        return launch(cfg, run_dir, resume=True)
+    return launch(cfg, run_dir)
 
 
 def _stop_a_local_sweep_when_interrupted(hydra_cfg, run_dir: Path) -> None:

@@ -31,7 +31,7 @@ from ddpg_cli.config import POPULATION_VARIED, PopulationConfig, TrainConfig, to
 from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, print_table, progress_bar, summary_table
 from ddpg_cli.runs import RunLock, record_frames, write_status
-from ddpg_cli.train import StopRequest, Trainer, lockstep, validated
+from ddpg_cli.train import StopRequest, Trainer, ended_by, lockstep, validated
 
 
 def _set(cfg: TrainConfig, dotted: str, value) -> TrainConfig:
@@ -248,10 +248,10 @@ def train_population(cfg: TrainConfig, run_dir: Path, resume: bool = False) -> f
                     t.collector.env.close()
                     t.evaluator.env.close()
         except BaseException as err:
-            line = f"{type(err).__name__}: {err}".splitlines()[0]
-            write_status(run_dir, "failed", error=line)
+            status, fields = ended_by(err)
+            write_status(run_dir, status, **fields)
             for member_dir in (p for p in run_dir.iterdir() if (p / "status.json").is_file()):
-                write_status(member_dir, "failed", error=line)
+                write_status(member_dir, status, **fields)
             raise
         status = "interrupted" if pop.members[0].interrupted else "done"
         for t, value in zip(pop.members, values, strict=True):

@@ -159,6 +159,24 @@ def status_of(path: Path) -> str:
     return status
 
 
+def what_a_sweep_job_finds(run_dir: Path, checkpoint_dirs: list[Path]) -> tuple[str, dict]:
+    """What a sweep job finds in its own directory before it trains, and status.json's fields:
+    `continue` (a run stopped or killed before its last frame, with checkpoints/last.pt in each
+    of `checkpoint_dirs`: a SLURM job requeued after pre-emption, or the same sweep started
+    again in the same hydra.sweep.dir), `done` (finished: not trained again), else `fresh`."""
+    status = status_of(run_dir)
+    try:
+        fields = json.loads((run_dir / "status.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        fields = {}
+    if status == "done":
+        return "done", fields
+    stopped = status in ("interrupted", "crashed", "running")
+    if stopped and all((d / "checkpoints" / "last.pt").is_file() for d in checkpoint_dirs):
+        return "continue", fields
+    return "fresh", fields
+
+
 def _metrics(path: Path) -> tuple[list[tuple[int, float]], int, float]:
     """Eval curve, frames reached and wall time, from metrics.csv."""
     file = path / "metrics.csv"

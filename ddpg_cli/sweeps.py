@@ -19,15 +19,24 @@ class SweepReport(Callback):
 
         sweep = Path(str(config.hydra.sweep.dir))
         jobs = sorted(p.parent for p in sweep.glob("*/status.json"))
-        failed = []
+        by_status: dict[str, list[str]] = {}
         for job in jobs:
-            status = status_of(job)
-            if status not in ("done", "interrupted"):
-                failed.append(job.name)
+            by_status.setdefault(status_of(job), []).append(job.name)
+        failed = [n for s, names in by_status.items() if s not in ("done", "interrupted") for n in names]
         SweepReport.failed = failed
-        if failed:
+        stopped = by_status.get("interrupted", [])
+        if stopped:
             print(
-                f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed (their "
+                f"ddpg: {len(stopped)} of {len(jobs)} sweep jobs stopped by a signal before their last "
+                f"frame (checkpoint written; ddpg train resume=DIR continues each): {'; '.join(stopped)}",
+                file=sys.stderr,
+                flush=True,
+            )
+        if failed:
+            running = by_status.get("running", [])
+            also = f" ({len(running)} still running in another process)" if running else ""
+            print(
+                f"ddpg: error: {len(failed)} of {len(jobs)} sweep jobs failed{also} (their "
                 f"status.json says why): {'; '.join(failed)}",
                 file=sys.stderr,
                 flush=True,

@@ -116,19 +116,38 @@ class EpisodeStats:
 
 
 class StopRequest:
-    """SIGINT, SIGTERM and SIGUSR1 (SLURM's pre-emption warning) ask the loop to stop after
-    the current step, checkpoint and exit 0; a second SIGINT stops at once."""
+    """SIGINT and SIGTERM ask the loop to stop after the current step, SIGUSR1 and SIGUSR2
+    (SLURM's pre-emption or time-limit warning; a submitit job asks for USR2) at the end of
+    the current episode (`due`); then it checkpoints and exits 0 (under SLURM the warning is
+    then passed on: `pass_on_preemption`). A second SIGINT stops at once."""
 
-    SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1")
+    SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1", "SIGUSR2")
+    WARNINGS = ("SIGUSR1", "SIGUSR2")  # the run has time left: stop at the episode's end
+    WAIT_STEPS = 1000  # at most this many loop steps (a dm_control episode at repeat 1)
+    last: int | None = None  # the signal that stopped this process's last run (None: none)
 
     def __init__(self) -> None:
         self.signum: int | None = None
+        self.waited = 0
         self._previous: dict[int, Any] = {}
 
     def _handle(self, signum, frame) -> None:
         if self.signum is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.signum = signum
+        self.waited = 0
+
+    def due(self, episode_over: bool) -> bool:
+        """Whether the loop stops after this step: at once for SIGINT and SIGTERM; for a
+        warning, at the end of the current episode (of every member's), so the checkpoint is
+        one an uninterrupted run passes through too and the continued run is the same run,
+        frame for frame; a later SIGINT or SIGTERM, or WAIT_STEPS steps, stop it sooner."""
+        if self.signum is None:
+            return False
+        if episode_over or signal.Signals(self.signum).name not in self.WARNINGS:
+            return True
+        self.waited += 1
+        return self.waited >= self.WAIT_STEPS
 
     def __enter__(self) -> StopRequest:
         for name in self.SIGNALS:
@@ -144,6 +163,7 @@ class StopRequest:
     def __exit__(self, *exc) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+        StopRequest.last = self.signum
 
     @property
     def name(self) -> str:
@@ -199,7 +219,7 @@ class Trainer:
     # ---- the loop -----------------------------------------------------------------------
     def run(self, resume: bool = False) -> float:
         """Collect and update until train.frames frames; evaluate and checkpoint on schedule;
-        stop cleanly (checkpoint first) on SIGINT / SIGTERM / SIGUSR1."""
+        stop cleanly (checkpoint first) on SIGINT / SIGTERM / SIGUSR1 / SIGUSR2."""
         cfg, total = self.cfg, int(self.cfg.train.frames)
         self.start(resume, StopRequest())
         try:
@@ -364,17 +384,36 @@ def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
             for _ in range(updates_per_step):
                 stepped.update_all(first.frame / until.total)
         final = not until(first.frame)
+        stopping = stop.due(all(done for _, done, _ in steps))
         for k, (t, (next_obs, done, _)) in enumerate(zip(members, steps, strict=True)):
             observations[k] = None if done else next_obs
             if done:
                 t.end_episode()
             if evaluation(prev, t.frame) or final:
                 t.evaluate_and_log()
-            if periodic[k].due(prev, t.frame, done) or final or stop.signum:
+            if periodic[k].due(prev, t.frame, done) or final or stopping:
                 t.save_last(mid_episode=not done)
         stepped.show_progress(steps[0][2], final)
-        if stop.signum:
+        if stopping:
             break
+
+
+def pass_on_preemption() -> None:
+    """Once a run stopped by SIGUSR1 or SIGUSR2 (a pre-emption or time-limit warning: SLURM
+    sends the one its job asked for, submitit's jobs ask for USR2) has written its checkpoint
+    and status and released its lock, give the signal to the handler that was in place before
+    the run's own, else to the other one's. In a job that submitit started, that is
+    submitit's: it requeues the job and exits, and the requeued job continues the run
+    (cli._sweep_job). With no Python handler on either (a plain run), nothing happens."""
+    caught, StopRequest.last = StopRequest.last, None
+    usr = [s for s in (getattr(signal, "SIGUSR1", None), getattr(signal, "SIGUSR2", None)) if s]
+    if caught is None or caught not in usr:
+        return
+    for sig in sorted(usr, key=lambda s: s != caught):
+        handler = signal.getsignal(sig)
+        if callable(handler):
+            handler(sig, None)
+            return
 
 
 def validated(cfg, run_dir: Path) -> TrainConfig:
@@ -397,6 +436,16 @@ def train(cfg, run_dir: Path, resume: bool = False) -> float:
         return _train_locked(cfg, run_dir, resume)
 
 
+def ended_by(err: BaseException) -> tuple[str, dict]:
+    """status.json for a run that raised: `failed` with the error, or `interrupted` for an
+    exit or a second Ctrl-C (e.g. submitit's requeue when SLURM's warning comes before the
+    loop has set its own handlers): not a failure, and its last checkpoint still continues."""
+    line = f"{type(err).__name__}: {err}".splitlines()[0]
+    if isinstance(err, SystemExit | KeyboardInterrupt):
+        return "interrupted", {"stopped_by": line}
+    return "failed", {"error": line}
+
+
 def _train_locked(cfg, run_dir: Path, resume: bool) -> float:
     if resume:
         record_frames([run_dir], cfg.train.frames)
@@ -409,7 +458,8 @@ def _train_locked(cfg, run_dir: Path, resume: bool) -> float:
             trainer.collector.env.close()
             trainer.evaluator.env.close()
     except BaseException as err:
-        write_status(run_dir, "failed", error=f"{type(err).__name__}: {err}".splitlines()[0])
+        status, fields = ended_by(err)
+        write_status(run_dir, status, **fields)
         raise
     status = "interrupted" if trainer.interrupted else "done"
     write_status(

@@ -181,3 +181,46 @@ def test_a_pixel_replay_saved_mid_episode_keeps_episodes_apart_when_resumed():
             np.testing.assert_array_equal(resumed._stack(np.array([slot]), resumed.back[[slot]])[0], obs)
             np.testing.assert_array_equal(resumed._stack(nxt, resumed.back[nxt])[0], next_obs, err_msg=mode)
             assert resumed.reward[slot] == np.float32(reward)
+
+
+def test_a_warning_mid_episode_stops_at_its_end_and_the_resumed_run_is_the_uninterrupted_one(tmp_path):
+    """SLURM's warning (a pre-emption, a time limit ahead) comes mid-episode, at frame 250 of
+    Pendulum's 200-frame episodes: the run stops at 400, the episode's end, not at once; resumed
+    to 600 it is the run that never stopped, metrics and state. SIGTERM stops at once."""
+    import os
+    import signal
+
+    for d in ("whole", "warned", "term"):
+        (tmp_path / d).mkdir()
+    name = "SIGUSR2"  # submitit's (SIGUSR1 through the CLI: tests/test_requeue.py)
+    run = [*RUN, "buffer=uniform", "train.frames=600", "eval.every=200"]
+    whole = Trainer(compose(run), tmp_path / "whole")
+    whole.run()
+
+    def signalled_at(trainer: Trainer, frame: int, sig) -> None:
+        advance = trainer.advance
+
+        def then_signal(obs, action):
+            out = advance(obs, action)
+            if trainer.frame == frame:
+                os.kill(os.getpid(), sig)
+            return out
+
+        trainer.advance = then_signal  # type: ignore[method-assign]
+
+    warned = Trainer(compose(run), tmp_path / "warned")
+    signalled_at(warned, 250, getattr(signal, name))
+    warned.run()
+    assert (warned.frame, warned.interrupted) == (400, name)
+    resumed = Trainer(compose(run), tmp_path / "warned")
+    resumed.run(resume=True)
+    assert curve(tmp_path / "warned") == curve(tmp_path / "whole")
+    state = [t.checkpoints.state() for t in (whole, resumed)]
+    for s in state:
+        s.pop("wall_time")
+    assert_same(*state)
+
+    term = Trainer(compose(run), tmp_path / "term")
+    signalled_at(term, 250, signal.SIGTERM)
+    term.run()
+    assert (term.frame, term.interrupted) == (250, "SIGTERM")

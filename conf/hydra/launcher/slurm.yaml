@@ -1,6 +1,9 @@
 # SLURM through submitit: one CPU-sized job per run by default. Override any key, e.g.
 #   hydra/launcher=slurm hydra.launcher.partition=gpu hydra.launcher.gpus_per_node=1
-# SLURM's pre-emption signal (USR1, 120 s before the end) makes ddpg checkpoint and stop.
+# SLURM's warning (submitit asks for USR2, signal_delay_s before the time limit; a pre-emption
+# by hand: scancel --signal=USR1) makes the run finish its episode, checkpoint, and hand the
+# signal to submitit, which requeues the job (up to max_num_timeout times for time limits);
+# the requeued job continues the run from its last.pt (README "SLURM").
 defaults:
   - submitit_slurm
 

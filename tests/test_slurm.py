@@ -1,0 +1,275 @@
+"""Sweeps through a real SLURM: the one-node cluster of tests/slurm/one_node.sh (munge,
+slurmctld and slurmd on this host), jobs submitted with sbatch by `hydra/launcher=slurm`.
+
+Where the node cannot start here (not root, no apt-get) these tests skip, with the script's
+one line saying why; with DDPG_REQUIRE_SLURM=1 (CI sets it) that skip is a failure instead.
+They share one node, so they run in one pytest-xdist worker (`xdist_group`, `--dist loadgroup`).
+"""
+
+from __future__ import annotations
+
+import csv
+import fcntl
+import json
+import os
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import DDPG, REPO, SMALL, curve, run_ddpg, wait_for
+
+SCRIPT = REPO / "tests" / "slurm" / "one_node.sh"
+pytestmark = [pytest.mark.thorough, pytest.mark.xdist_group("slurm")]
+
+# one CPU and 1 GB a job: the node has 2 CPUs, so two jobs run at a time
+LAUNCHER = ["hydra/launcher=slurm", "hydra.launcher.mem_gb=1", "hydra.launcher.timeout_min=10"]
+# a run long enough to be stopped half way and to outlast a 1-minute time limit's warning
+# (about 40 s on an idle core of the AMD EPYC), bit-exact on resume
+FRAMES = 20000
+RUN = [*SMALL, f"train.frames={FRAMES}", "seed=3"]
+
+
+@pytest.fixture(scope="module")
+def slurm(tmp_path_factory) -> dict:
+    """The environment a SLURM client needs (SLURM_CONF), once the node is idle; the node is
+    stopped afterwards if this fixture started it."""
+    env = {**os.environ, "DDPG_SLURM_DIR": os.environ.get("DDPG_SLURM_DIR", "/tmp/ddpg-slurm")}
+    lock = Path(env["DDPG_SLURM_DIR"] + ".lock")
+    with lock.open("w") as f:  # one `up` at a time, whatever else runs the tests here
+        fcntl.flock(f, fcntl.LOCK_EX)
+        proc = subprocess.run([str(SCRIPT), "up"], env=env, capture_output=True, text=True, timeout=600)
+    line = (proc.stdout + proc.stderr).strip().splitlines()[-1:] or ["(no output)"]
+    if proc.returncode != 0:
+        if os.environ.get("DDPG_REQUIRE_SLURM") == "1":
+            pytest.fail(f"DDPG_REQUIRE_SLURM=1 but {line[0]}")
+        pytest.skip(line[0])
+    conf = {"SLURM_CONF": f"{env['DDPG_SLURM_DIR']}/slurm.conf"}
+    yield conf
+    if "already up" not in line[0]:
+        subprocess.run([str(SCRIPT), "down"], env=env, capture_output=True, timeout=120)
+
+
+def slurm_cmd(slurm: dict, *args: str) -> str:
+    return subprocess.run(
+        list(args), env={**os.environ, **slurm}, capture_output=True, text=True, timeout=60, check=True
+    ).stdout
+
+
+def the_job(sweep: Path) -> Path:
+    jobs = [p for p in sweep.iterdir() if p.is_dir() and not p.name.startswith(".")]
+    assert len(jobs) == 1, [p.name for p in jobs]
+    return jobs[0]
+
+
+def status(run_dir: Path) -> dict:
+    try:
+        return json.loads((run_dir / "status.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def frames_logged(run_dir: Path) -> int:
+    rows = (
+        list(csv.DictReader((run_dir / "metrics.csv").open())) if (run_dir / "metrics.csv").is_file() else []
+    )
+    return int(rows[-1]["frame"]) if rows else 0
+
+
+def job_ids(sweep: Path) -> list[str]:
+    """The SLURM job ids submitit ran (a folder per job, named by its id, holding its logs;
+    an array's own folder holds only the submission script)."""
+    folders = (sweep / ".submitit").iterdir() if (sweep / ".submitit").is_dir() else []
+    return sorted(p.name for p in folders if (p / f"{p.name}_0_log.out").is_file())
+
+
+def job_field(slurm: dict, job: str, key: str) -> str:
+    out = slurm_cmd(slurm, "scontrol", "show", "job", job)
+    found = re.search(rf"\b{key}=(\S+)", out)
+    return found.group(1) if found else ""
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> list[tuple]:
+    """RUN's curve trained in one go, outside SLURM: what a pre-empted job must end with."""
+    root = tmp_path_factory.mktemp("uninterrupted")
+    proc = run_ddpg(["train", *RUN, "threads=1", f"hydra.run.dir={root / 'run'}"], root, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return curve(root / "run")
+
+
+def test_a_sweep_through_sbatch_writes_local_run_dirs_and_names_its_failed_job(slurm, tmp_path):
+    """Two real jobs, one of them diverging: each writes the run directory a local sweep
+    writes, the sweep's multirun.yaml comes back, the failed job is named in one line and
+    the exit code is 1; `ddpg summarize` and `ddpg plot` read the sweep."""
+    sweep = tmp_path / "sweep"
+    tiny = [*SMALL, "train.frames=600", "seed=0"]
+    proc = run_ddpg(
+        ["train", "-m", *LAUNCHER, *tiny, "agent.critic_lr=0.001,1e15", f"hydra.sweep.dir={sweep}"],
+        tmp_path,
+        timeout=600,
+        env=slurm,
+    )
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "ddpg: error: 1 of 2 sweep jobs failed" in proc.stderr
+    assert (sweep / "multirun.yaml").is_file()
+    ids = job_ids(sweep)
+    assert len(ids) == 2 and all(re.fullmatch(r"\d+_\d+", i) for i in ids), ids  # one SLURM array
+    for i in ids:  # SLURM ran each to its end (the result comes back before the job ends)
+        assert wait_for(lambda i=i: job_field(slurm, i, "JobState") == "COMPLETED", 60, every=0.5)
+    by_lr = {
+        float(p.name.split(",")[0].split("=")[1]): p for p in sweep.iterdir() if (p / "status.json").is_file()
+    }
+    assert {lr: status(p)["status"] for lr, p in by_lr.items()} == {0.001: "done", 1e15: "failed"}
+    for run_dir in by_lr.values():
+        assert (run_dir / ".hydra" / "config.yaml").is_file() and (run_dir / "metrics.csv").is_file()
+    assert frames_logged(by_lr[0.001]) == 600
+    proc = run_ddpg(["summarize", str(sweep)], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = {float(r["agent.critic_lr"]): r for r in csv.DictReader((sweep / "summary.csv").open())}
+    assert rows[0.001]["done"] == "1" and rows[1e15]["failed"] == "1", rows
+    proc = run_ddpg(["plot", str(sweep), "group_by=agent.critic_lr", "random_episodes=2"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert (sweep / "plot.png").is_file()
+
+
+def sweep_in_background(args: list[str], cwd: Path, slurm: dict) -> tuple[subprocess.Popen, Path]:
+    """`ddpg ARGS` as a background process, its output to a file (a pipe could fill up)."""
+    log = cwd / f"sweep-{time.monotonic_ns()}.log"
+    env = {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": str(REPO), **slurm}
+    with log.open("w") as out:
+        proc = subprocess.Popen([*DDPG, *args], cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    return proc, log
+
+
+def training(sweep: Path) -> Path:
+    """The sweep's one run directory, once it has logged 1000 frames."""
+    assert wait_for(lambda: len(list(sweep.glob("*/metrics.csv"))) == 1, 180, every=0.2), "no job started"
+    run_dir = the_job(sweep)
+    assert wait_for(lambda: frames_logged(run_dir) >= 1000, 180, every=0.2), "the job never trained"
+    return run_dir
+
+
+def until_done(proc: subprocess.Popen, slurm: dict, sweep: Path, timeout: float = 600) -> None:
+    """Wait for the sweep to end, starting each requeued job as soon as SLURM has it pending
+    again (SLURM holds a requeued job about two minutes, its BeginTime; a cluster would
+    start it then: the test only shortens the wait)."""
+    deadline = time.time() + timeout
+    while proc.poll() is None and time.time() < deadline:
+        for job in job_ids(sweep):
+            if job_field(slurm, job, "JobState") == "PENDING" and job_field(slurm, job, "Restarts") != "0":
+                slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now")
+        time.sleep(0.5)
+    if proc.poll() is None:
+        proc.kill()
+        pytest.fail(f"the sweep did not end in {timeout:.0f} s")
+
+
+@pytest.mark.parametrize("how", ["scancel_usr1", "time_limit"])
+def test_a_preempted_job_checkpoints_is_requeued_and_continues_its_run(slurm, tmp_path, uninterrupted, how):
+    """scancel --signal=USR1 (a pre-emption), or a time limit of 2 minutes (SLURM sends
+    submitit's USR2 signal_delay_s before it, again to each requeued job): the job finishes
+    its episode, checkpoints, is requeued, and the requeued job continues its own run
+    directory from last.pt, the replay buffer included: its metrics are the uninterrupted
+    run's, frame for frame."""
+    sweep = tmp_path / "sweep"
+    # SLURM sends the warning up to a minute early: with 2 minutes and 90 s, 30-60 s in
+    # (under load a run can take more than the preset's 3 requeues: 3 were used beside 3 other runs)
+    limit = [
+        "hydra.launcher.timeout_min=2",
+        "hydra.launcher.signal_delay_s=90",
+        "hydra.launcher.max_num_timeout=8",
+    ]
+    args = [
+        "train",
+        "-m",
+        *LAUNCHER,
+        *(limit if how == "time_limit" else []),
+        *RUN,
+        f"hydra.sweep.dir={sweep}",
+    ]
+    proc, out = sweep_in_background(args, tmp_path, slurm)
+    if how == "scancel_usr1":
+        run_dir = training(sweep)
+        (job,) = job_ids(sweep)
+        slurm_cmd(slurm, "scancel", "--signal=USR1", job)
+        assert wait_for(lambda: status(run_dir).get("status") == "interrupted", 120, every=0.1)
+        stopped = status(run_dir)
+        assert stopped["signal"] == "SIGUSR1" and 1000 <= stopped["frames"] < FRAMES, stopped
+    until_done(proc, slurm, sweep)
+    assert proc.returncode == 0, out.read_text()[-3000:]
+    run_dir = the_job(sweep)
+    (job,) = job_ids(sweep)
+    assert status(run_dir)["status"] == "done" and status(run_dir)["frames"] == FRAMES
+    assert curve(run_dir) == uninterrupted
+    log = (sweep / ".submitit" / job / f"{job}_0_log.err").read_text()  # ddpg writes to stderr
+    continued = re.findall(r"an earlier job stopped at frame ([\d,]+) \(interrupted\); continuing it", log)
+    assert continued, log[-3000:]
+    if how == "scancel_usr1":
+        assert continued == [f"{stopped['frames']:,}"]
+    restarts = int(job_field(slurm, job, "Restarts"))
+    assert restarts >= len(continued)
+    if how == "scancel_usr1":  # (a time limit's next warning can reach the job as it exits)
+        assert wait_for(lambda: job_field(slurm, job, "JobState") == "COMPLETED", 60, every=0.5)
+    print(f"{how}: requeued {restarts} time(s), continued at frames {continued}")
+
+
+def test_a_second_copy_of_a_running_job_is_refused_and_nothing_is_lost(slurm, tmp_path, uninterrupted):
+    """The same sweep submitted twice into one sweep directory while the first is training:
+    the copy's job is refused by the run lock (its sweep exits 1 and says the job is running
+    in another process), and the first run ends as if alone."""
+    sweep = tmp_path / "sweep"
+    args = ["train", "-m", *LAUNCHER, *RUN, f"hydra.sweep.dir={sweep}"]
+    first, out = sweep_in_background(args, tmp_path, slurm)
+    run_dir = training(sweep)
+    (first_job,) = job_ids(sweep)
+    second = run_ddpg(args, tmp_path, timeout=600, env=slurm)
+    assert status(run_dir)["status"] == "running", "the first job ended before its copy was refused"
+    assert second.returncode == 1, second.stderr[-3000:]
+    assert "1 of 1 sweep jobs failed (1 still running in another process)" in second.stderr
+    (copy,) = [j for j in job_ids(sweep) if j != first_job]
+    log = (sweep / ".submitit" / copy / f"{copy}_0_log.err").read_text()
+    assert "is being written by pid" in log and "one writer at a time" in log, log[-3000:]
+    until_done(first, slurm, sweep)
+    assert first.returncode == 0, out.read_text()[-3000:]
+    assert status(run_dir)["status"] == "done" and curve(run_dir) == uninterrupted
+
+
+def test_the_figure_is_one_array_of_jobs(slurm, tmp_path):
+    """`+experiment=paper_figure hydra/launcher=slurm` on a small budget: 2 tasks x 2
+    variants x 1 seed are 4 jobs of one SLURM array, each a figure cell `ddpg plot` reads."""
+    sweep = tmp_path / "figure"
+    t0 = time.time()
+    proc = run_ddpg(
+        [
+            "train",
+            "-m",
+            "+experiment=paper_figure",
+            *LAUNCHER,
+            "env=pendulum_swingup,cartpole_balance",
+            "variant=target,target_bn",
+            "seed=200",
+            "train.frames=3000",
+            "agent.warmup_frames=1000",
+            "eval.every=3000",
+            "eval.episodes=1",
+            f"hydra.sweep.dir={sweep}",
+        ],
+        tmp_path,
+        timeout=900,
+        env=slurm,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    ids = job_ids(sweep)
+    assert len(ids) == 4 and len({i.split("_")[0] for i in ids}) == 1, ids  # one array, 4 tasks
+    cells = {
+        (status(p)["status"], frames_logged(p)) for p in sweep.iterdir() if (p / "status.json").is_file()
+    }
+    assert cells == {("done", 3000)}, cells
+    proc = run_ddpg(["plot", str(sweep), "random_episodes=2"], tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    groups = {(r["task"], r["group"]) for r in csv.DictReader((sweep / "scores.csv").open())}
+    assert len(groups) == 4, groups
+    print(f"4 figure cells through SLURM in {time.time() - t0:.0f} s")
