@@ -86,6 +86,7 @@ class DecayScope(StrEnum):
     all = "all"
     weights = "weights"
     hidden_weights = "hidden_weights"
+    conv_weights = "conv_weights"
 
 
 class Update(StrEnum):
@@ -196,8 +197,10 @@ class AgentConfig:
     critic_weight_decay_scope: DecayScope = DecayScope.hidden_weights
     """Which critic parameters the decay shrinks: `hidden_weights` (the hidden layers' weight
     matrices only, as OpenAI baselines' DDPG; the paper preset), `weights` (every layer's
-    weight matrix) or `all` (biases, batch-norm scale and shift and the output layer too).
-    A checkpoint written before this key existed decayed `all`, and resumes so."""
+    weight matrix), `all` (biases, batch-norm scale and shift and the output layer too) or
+    `conv_weights` (network=conv only: the conv kernels, none of the fully connected layers
+    that see the action; issue 39's reading). A checkpoint written before this key existed
+    decayed `all`, and resumes so."""
     reward_scale: float = 1.0
     """The critic learns Q of reward * reward_scale; returns and evals stay unscaled."""
     gamma: float = 0.99
@@ -534,6 +537,11 @@ class TrainConfig:
     def __post_init__(self) -> None:
         """What involves more than one group."""
         check_update(str(self.agent.update), str(self.network.kind))
+        if self.agent.critic_weight_decay_scope == DecayScope.conv_weights and self.network.kind != "conv":
+            raise UserError(
+                "agent.critic_weight_decay_scope=conv_weights decays conv kernels: it needs "
+                f"network.kind=conv (pixels), not {self.network.kind}"
+            )
 
 
 @dataclass

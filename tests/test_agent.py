@@ -344,7 +344,9 @@ def test_decay_scope_is_range_checked():
     from ddpg_cli.runtime import validate_train
 
     # a kind: refused as the config composes, naming the choices
-    with pytest.raises(UserError, match=r"scope=biases .*expected one of \[all, weights, hidden_weights\]"):
+    with pytest.raises(
+        UserError, match=r"scope=biases .*expected one of \[all, weights, hidden_weights, conv_weights\]"
+    ):
         check_composes("train", ["agent.critic_weight_decay_scope=biases"])
     with pytest.raises(UserError, match="reward_scale"):
         validate_train(compose(["agent.reward_scale=0"]))
@@ -578,3 +580,22 @@ def test_targets_start_as_copies_and_each_optimiser_steps_at_its_own_rate(update
             for p, q in zip(modules[name].parameters(), before[name], strict=True)
         ]
         assert float(max(moved)) == pytest.approx(lr, rel=1e-3), name
+
+
+def test_conv_weights_decays_a_conv_critics_kernels_and_nothing_else():
+    """Issue 39's scope for pixel critics: the conv kernels only, none of the fully connected
+    layers (which see the action); refused for a critic without conv layers."""
+    from torch import nn
+
+    from ddpg_cli.agent.networks import decayed
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.runtime import validate_train
+
+    cfg = compose(["variant=pixels", "agent.critic_weight_decay_scope=conv_weights"])
+    _, critic = build_networks(validate_train(cfg).network, (9, 64, 64), ACT)
+    kernels = {id(m.weight) for m in critic.modules() if isinstance(m, nn.Conv2d)}
+    flags = decayed(critic, "conv_weights")
+    assert len(kernels) == 3 and sum(flags) == 3
+    assert all(f == (id(p) in kernels) for p, f in zip(critic.parameters(), flags, strict=True))
+    with pytest.raises(UserError, match="conv_weights decays conv kernels: it needs network.kind=conv"):
+        validate_train(compose(["agent.critic_weight_decay_scope=conv_weights"]))

@@ -7,7 +7,7 @@
 # Its pixel runs are +experiment=paper_figure_pixels (the same sweep root: one `ddpg plot`).
 #   ddpg train -m +experiment=paper_figure hydra/launcher=joblib hydra.launcher.n_jobs=2
 #   ddpg train -m +experiment=paper_figure env=cartpole_balance,cartpole_swingup   # a batch
-#   ddpg train -m +experiment=paper_figure hydra/launcher=submitit_slurm           # an array
+#   ddpg train -m +experiment=paper_figure hydra/launcher=slurm                    # an array
 #   ddpg plot outputs/multirun/paper_figure
 train:
   frames: 300000

@@ -301,14 +301,16 @@ def decayed(critic: nn.Module, scope: str) -> list[bool]:
     `all`: every parameter (biases, batch-norm scale and shift, the output layer included);
     `weights`: the weight matrices (and kernels) of every linear and conv layer;
     `hidden_weights`: those of the hidden layers only, not the output layer (OpenAI baselines'
-    DDPG: its critic_l2_reg covers the hidden fully connected weights, nothing else).
+    DDPG: its critic_l2_reg covers the hidden fully connected weights, nothing else);
+    `conv_weights`: the conv kernels only (a conv critic's encoder), none of the fully
+    connected layers the action joins.
     """
     if scope not in DECAY_SCOPES:
         raise ValueError(f"unknown weight decay scope '{scope}'")
     if isinstance(critic, Critics):  # each critic's own output layer
         return [flag for head in critic.heads for flag in decayed(head, scope)]
     weight_layers = [m for m in critic.modules() if isinstance(m, nn.Linear | nn.Conv2d)]
-    chosen = {id(m.weight) for m in weight_layers}
+    chosen = {id(m.weight) for m in weight_layers if scope != "conv_weights" or isinstance(m, nn.Conv2d)}
     if scope == "hidden_weights":
         chosen.discard(id(weight_layers[-1].weight))  # modules() is in order: the output is last
     return [scope == "all" or id(p) in chosen for p in critic.parameters()]
