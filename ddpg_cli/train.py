@@ -384,15 +384,22 @@ def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
             for _ in range(updates_per_step):
                 stepped.update_all(first.frame / until.total)
         final = not until(first.frame)
-        stopping = stop.due(all(done for _, done, _ in steps))
+        saved = [False] * len(members)
         for k, (t, (next_obs, done, _)) in enumerate(zip(members, steps, strict=True)):
             observations[k] = None if done else next_obs
             if done:
                 t.end_episode()
             if evaluation(prev, t.frame) or final:
                 t.evaluate_and_log()
-            if periodic[k].due(prev, t.frame, done) or final or stopping:
+            if periodic[k].due(prev, t.frame, done) or final:
                 t.save_last(mid_episode=not done)
+                saved[k] = True
+        # asked after this step's work: a signal that came during it stops here, at this step
+        stopping = stop.due(all(done for _, done, _ in steps))
+        if stopping:
+            for t, (_, done, _), was_saved in zip(members, steps, saved, strict=True):
+                if not was_saved:
+                    t.save_last(mid_episode=not done)
         stepped.show_progress(steps[0][2], final)
         if stopping:
             break
