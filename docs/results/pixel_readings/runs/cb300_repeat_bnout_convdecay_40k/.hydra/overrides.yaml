@@ -1,0 +1,13 @@
+- env=cartpole_balance
+- variant=pixels
+- network.bn_output=true
+- agent.critic_weight_decay_scope=conv_weights
+- seed=300
+- train.frames=40000
+- eval.every=20000
+- eval.episodes=10
+- checkpoint.every=40000
+- checkpoint.buffer=false
+- logger.progress=false
+- logger.tensorboard=false
+- threads=1
