@@ -145,18 +145,21 @@ def row_frame(row: dict[str, str]) -> int:
 
 def status_of(path: Path) -> str:
     """done, failed, running, or crashed (said running, but its process on this host is gone)."""
+    return read_status(path)[0]
+
+
+def read_status(path: Path) -> tuple[str, dict]:
+    """status_of's answer and status.json's fields ({} and `unknown` without a readable one)."""
     file = path / "status.json"
-    if not file.is_file():
-        return "unknown"
     try:
-        data = json.loads(file.read_text())
+        data = json.loads(file.read_text()) if file.is_file() else {}
     except (OSError, json.JSONDecodeError):
-        return "unknown"
+        data = {}
     status = str(data.get("status", "unknown"))
     if status == "running" and data.get("host") == socket.gethostname() and "pid" in data:
         if not _alive(int(data["pid"])):
-            return "crashed"
-    return status
+            return "crashed", data
+    return status, data
 
 
 def what_a_sweep_job_finds(run_dir: Path, checkpoint_dirs: list[Path]) -> tuple[str, dict]:
@@ -164,11 +167,7 @@ def what_a_sweep_job_finds(run_dir: Path, checkpoint_dirs: list[Path]) -> tuple[
     `continue` (a run stopped or killed before its last frame, with checkpoints/last.pt in each
     of `checkpoint_dirs`: a SLURM job requeued after pre-emption, or the same sweep started
     again in the same hydra.sweep.dir), `done` (finished: not trained again), else `fresh`."""
-    status = status_of(run_dir)
-    try:
-        fields = json.loads((run_dir / "status.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        fields = {}
+    status, fields = read_status(run_dir)
     if status == "done":
         return "done", fields
     stopped = status in ("interrupted", "crashed", "running")

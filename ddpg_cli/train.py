@@ -413,7 +413,7 @@ def pass_on_preemption() -> None:
     submitit's: it requeues the job and exits, and the requeued job continues the run
     (cli._sweep_job). With no Python handler on either (a plain run), nothing happens."""
     caught, StopRequest.last = StopRequest.last, None
-    usr = [s for s in (getattr(signal, "SIGUSR1", None), getattr(signal, "SIGUSR2", None)) if s]
+    usr = [getattr(signal, name) for name in StopRequest.WARNINGS if hasattr(signal, name)]
     if caught is None or caught not in usr:
         return
     for sig in sorted(usr, key=lambda s: s != caught):
