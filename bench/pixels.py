@@ -9,7 +9,9 @@ the pixel speed work: `before` (0c0d7e2, every physics frame rendered, NCHW conv
 `render_once` (6fc23ff: only the frame the agent sees is rendered, one camera kept). `now` is
 this checkout (the paper's observation, env.pixel_obs=repeat: every physics frame rendered),
 `now_stack` the same with env.pixel_obs=stack (only each agent step's last frame rendered,
-what the earlier commits observe), and `now_compiled` with agent.update=compiled; `--only`
+what the earlier commits observe), `now_compiled` with agent.update=compiled, and
+`now_shared` with network.actor_encoder=critic (the actor on the critic's conv features,
+each encoder run once an update); `--only`
 runs some of the rows. Rows alternate within
 each pair in fresh processes, one torch thread, `taskset` to core 0. Frames/s is
 bench/population.py's window: 4000 frames, 1000 of warm-up, measured from the end of the
@@ -22,7 +24,8 @@ The profile (this checkout, in-process, one thread): one update of the conv netw
 batch 16 (median ms, and its top operators by self time from torch.profiler), its FLOPs
 (torch's FlopCounterMode) against the rate the first conv layer alone reaches (the update's
 floor at that rate), acting on one observation, one 64x64 render and one physics frame.
-Where the CPU has bf16 units (AMX, AVX512-BF16), the same update under bf16 autocast,
+The same update with network.actor_encoder=critic beside it, alternating (its ms, FLOPs and
+the ratio). Where the CPU has bf16 units (AMX, AVX512-BF16), the same update under bf16 autocast,
 alternating with fp32 (the project has no bf16 conv path: this measures what one would buy).
 Writes bench/results/pixels.json; `--profile-only` redoes only the profile of OUT (a new
 file if OUT does not exist).
@@ -46,7 +49,12 @@ RESULTS = ROOT / "bench" / "results" / "pixels.json"
 TIMING = {"cartpole_balance": (1000, 4000, 1000)}  # frames per episode, frames to run, warm-up
 PIXELS = ("variant=pixels",)
 REVS = {"before": "0c0d7e2", "render_once": "6fc23ff"}
-ROWS = {"now": (), "now_stack": ("env.pixel_obs=stack",), "now_compiled": ("agent.update=compiled",)}
+ROWS = {
+    "now": (),
+    "now_stack": ("env.pixel_obs=stack",),
+    "now_compiled": ("agent.update=compiled",),
+    "now_shared": ("network.actor_encoder=critic",),
+}
 """This checkout's rows: their overrides beside variant=pixels."""
 
 
@@ -105,6 +113,29 @@ def profile() -> dict:
     ]
     i = iter(range(10**9))
     out = {"update_ms": median_ms(lambda: agent.update(batches[next(i) % 4]), 40)}
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
+        shared_cfg = typed(
+            compose(
+                config_name="train",
+                overrides=["env=cartpole_balance", *PIXELS, *ROWS["now_shared"]],
+            )
+        )
+    shared = build_agent(shared_cfg, shape, 1, torch.device("cpu"))
+    own_ms, shared_ms = [], []
+    for _ in range(3):  # alternating, so a drifting machine moves both
+        own_ms.append(median_ms(lambda: agent.update(batches[next(i) % 4]), 20))
+        shared_ms.append(median_ms(lambda: shared.update(batches[next(i) % 4]), 20))
+    with FlopCounterMode(display=False) as shared_flops:
+        shared.update(batches[0])
+    out["actor_encoder_critic"] = {
+        "update_ms_own": own_ms,
+        "update_ms_critic": shared_ms,
+        "speedup": statistics.median(a / b for a, b in zip(own_ms, shared_ms, strict=True)),
+        "update_gflop": shared_flops.get_total_flops() / 1e9,
+        "act_ms": median_ms(lambda: shared.act(obs), 200),
+    }
     units = bf16_units()
     if units:  # what bf16 autocast would buy the conv update (not a path the project has)
 
@@ -122,8 +153,6 @@ def profile() -> dict:
             "update_ms_bf16": bf16,
             "speedup": statistics.median(a / b for a, b in zip(fp32, bf16, strict=True)),
         }
-    from torch.utils.flop_counter import FlopCounterMode
-
     with FlopCounterMode(display=False) as flops:
         agent.update(batches[0])
     out["update_gflop"] = flops.get_total_flops() / 1e9
@@ -249,6 +278,12 @@ def main() -> None:
         f"an update is {p['update_gflop']:.2f} GFLOP ({p['update_gflop_per_s']:.0f} GFLOP/s); the first conv "
         f"layer alone runs at {p['first_conv_gflop_per_s']:.0f} GFLOP/s, so the update at that rate would "
         f"take {p['update_floor_ms']:.1f} ms"
+    )
+    sh = p["actor_encoder_critic"]
+    print(
+        f"network.actor_encoder=critic: update {statistics.median(sh['update_ms_critic']):.1f} ms against "
+        f"{statistics.median(sh['update_ms_own']):.1f} ms, {sh['speedup']:.2f}x (alternating), "
+        f"{sh['update_gflop']:.2f} GFLOP against {p['update_gflop']:.2f}; act {sh['act_ms']:.2f} ms"
     )
     for op in p["update_top_ops"]:
         print(f"  {op['op']:36} {op['share']:6.1%}  {op['calls_per_update']:5.1f} calls an update")

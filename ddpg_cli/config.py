@@ -122,6 +122,11 @@ class Init(StrEnum):
     orthogonal = "orthogonal"
 
 
+class ActorEncoder(StrEnum):
+    own = "own"
+    critic = "critic"
+
+
 class BNScope(StrEnum):
     all = "all"
     actor = "actor"
@@ -294,8 +299,13 @@ class NetworkConfig:
     input of both, nothing else). Conv networks (pixels) follow `actor`, `all` and
     `critic` in their conv and fully connected layers. A config stored before this key
     existed had `all`, and loads so."""
+    actor_encoder: ActorEncoder = ActorEncoder.own
+    """conv only: `own` (the paper's: the actor has a conv encoder of its own, which learns
+    through dQ/da alone) or `critic` (DrQ-v2's: the actor's fully connected layers read the
+    critic's conv features, detached; the encoder learns from the TD loss only, and each
+    update runs it once on s and the target critic's once on s', not five times)."""
     bn_output: bool = True
-    """mlp only, with batch norm in the actor (`bn_scope` `actor` or `all`): batch norm on
+    """With batch norm in the actor (`bn_scope` `actor` or `all`): batch norm on
     the actor's output layer too, before its tanh (the preset's reading of the text's "all
     layers of the mu network": without it the actor saturates and cartpole_balance is not
     held, docs/paper.md "Readings"). A config stored before this key existed had none, and loads
@@ -540,6 +550,11 @@ class TrainConfig:
         if self.agent.critic_weight_decay_scope == DecayScope.conv_weights and self.network.kind != "conv":
             raise UserError(
                 "agent.critic_weight_decay_scope=conv_weights decays conv kernels: it needs "
+                f"network.kind=conv (pixels), not {self.network.kind}"
+            )
+        if self.network.actor_encoder == ActorEncoder.critic and self.network.kind != "conv":
+            raise UserError(
+                "network.actor_encoder=critic shares a conv critic's encoder: it needs "
                 f"network.kind=conv (pixels), not {self.network.kind}"
             )
 

@@ -599,3 +599,114 @@ def test_conv_weights_decays_a_conv_critics_kernels_and_nothing_else():
     assert all(f == (id(p) in kernels) for p, f in zip(critic.parameters(), flags, strict=True))
     with pytest.raises(UserError, match="conv_weights decays conv kernels: it needs network.kind=conv"):
         validate_train(compose(["agent.critic_weight_decay_scope=conv_weights"]))
+
+
+# ---- network.actor_encoder=critic: the actor on the critic's conv features ---------------------
+PIXEL_SHAPE = (9, 32, 32)
+
+
+def pixel_agent(*overrides: str, seed: int = 0):
+    from ddpg_cli.agent.ddpg import DDPG
+
+    cfg = typed(compose(["variant=pixels", "network.bn_output=true", *overrides]))
+    torch.manual_seed(seed)
+    return DDPG(cfg.agent, cfg.network, PIXEL_SHAPE, ACT, torch.device("cpu"))
+
+
+def pixel_batch(seed: int) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    frames = lambda: torch.randint(0, 256, (16, *PIXEL_SHAPE), dtype=torch.uint8, generator=g)  # noqa: E731
+    return {
+        "obs": frames(),
+        "action": torch.rand(16, ACT, generator=g) * 2 - 1,
+        "reward": torch.randn(16, generator=g),
+        "next_obs": frames(),
+        "terminated": (torch.rand(16, generator=g) < 0.3).float(),
+    }
+
+
+def test_actor_encoder_critic_reads_the_critics_encoder_and_its_target_the_targets():
+    """The actor owns only its fully connected layers: the encoder is the critic's (one set of
+    parameters, in the critic's optimiser and checkpoint entry), the target actor reads the
+    target critic's, which follows the critic's by the soft update; acting goes through it."""
+    from ddpg_cli.agent.networks import CriticFeatureActor
+    from ddpg_cli.agent.update import CriticFeatureUpdate
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.runtime import validate_train
+
+    agent = pixel_agent("network.actor_encoder=critic", "agent.tau=0.1")
+    assert isinstance(agent.actor, CriticFeatureActor) and isinstance(agent.updater, CriticFeatureUpdate)
+    assert agent.actor.encoder is agent.critic.encoder
+    assert agent.actor_target.encoder is agent.critic_target.encoder
+    assert agent.critic_target.encoder is not agent.critic.encoder
+    encoder = {id(p) for p in agent.critic.encoder.parameters()}
+    assert not encoder & {id(p) for p in agent.actor.parameters()}
+    assert not any(k.startswith("encoder") for k in agent.state_dict()["actor"])
+    agent.update(pixel_batch(0))  # a first update: the target encoder starts as a copy
+    old = [p.clone() for p in agent.critic_target.encoder.parameters()]
+    agent.update(pixel_batch(1))
+    for was, new, now in zip(
+        old, agent.critic_target.encoder.parameters(), agent.critic.encoder.parameters(), strict=True
+    ):
+        torch.testing.assert_close(new, 0.1 * now + 0.9 * was)
+        assert not torch.equal(new, was)
+    obs = pixel_batch(2)["obs"][0]
+    agent.actor.eval()
+    with torch.no_grad():
+        expect = agent.actor.head(agent.critic.encoder(agent._prep(obs.unsqueeze(0))))[0]
+    agent.actor.train()
+    torch.testing.assert_close(torch.as_tensor(agent.act(obs.numpy())), expect)
+    with pytest.raises(UserError, match="agent.critics=2 has several"):
+        pixel_agent("network.actor_encoder=critic", "agent.critics=2")
+    with pytest.raises(UserError, match="actor_encoder=critic shares a conv critic's encoder"):
+        validate_train(compose(["network.actor_encoder=critic"]))
+
+
+@pytest.mark.parametrize("penalty", [0.0, 0.1])
+def test_critic_feature_update_is_the_autograd_update_on_features_from_before_the_critic_step(penalty):
+    """CriticFeatureUpdate runs each encoder once an update; what it computes is the plain
+    autograd update of the same networks, with the actor's step reading the encoder as it
+    was before the critic's step (DrQ-v2's order): checked over 5 updates, the critic's
+    decay and batch norm in the actor on, no target networks (the targets would move with
+    the encoder after its step)."""
+    from ddpg_cli.agent.update import AutogradUpdate, Nets, Settings, batch_args
+
+    over = (
+        "network.actor_encoder=critic",
+        "agent.target_networks=false",
+        f"agent.actor_pre_tanh_penalty={penalty}",
+    )
+    agent, ref = pixel_agent(*over), pixel_agent(*over)
+    ref.updater = AutogradUpdate(Nets(ref.actor, ref.critic), Settings.of(ref.cfg), torch.device("cpu"))
+    encoder = ref.critic.encoder
+    for i in range(5):
+        b = pixel_batch(i)
+        stats, td = agent.update(b)
+        prepared = {**b, "obs": ref._prep(b["obs"]), "next_obs": ref._prep(b["next_obs"])}
+        before = {k: v.clone() for k, v in encoder.state_dict().items()}
+        ref_td = ref.updater.critic_step(*batch_args(prepared))
+        after = {k: v.clone() for k, v in encoder.state_dict().items()}
+        encoder.load_state_dict(before)
+        ref.updater.actor_step(prepared["obs"])
+        encoder.load_state_dict(after)
+        torch.testing.assert_close(td, ref_td)
+        torch.testing.assert_close(stats, ref.updater._stats)
+    for name in ("actor", "critic"):
+        for (key, p), q in zip(
+            getattr(agent, name).named_parameters(), getattr(ref, name).parameters(), strict=True
+        ):
+            torch.testing.assert_close(p, q, atol=1e-6, rtol=1e-5, msg=f"{name}.{key}")
+    assert not torch.equal(agent.actor.head[0].weight, pixel_agent(*over).actor.head[0].weight)
+
+
+def test_an_actor_on_the_critics_encoder_is_restored_whole_from_a_checkpoint_for_acting():
+    """`ddpg eval` loads the actor alone (actor_only): for this actor that includes the
+    critic's encoder, or it would act through a freshly initialised one."""
+    trained = pixel_agent("network.actor_encoder=critic")
+    for i in range(3):
+        trained.update(pixel_batch(i))
+    fresh = pixel_agent("network.actor_encoder=critic", seed=1)
+    obs = pixel_batch(9)["obs"][0].numpy()
+    assert not np.allclose(fresh.act(obs), trained.act(obs))
+    fresh.load_state_dict(trained.state_dict(), actor_only=True)
+    np.testing.assert_array_equal(fresh.act(obs), trained.act(obs))

@@ -13,3 +13,8 @@ hidden_sizes: [200, 200]
 batch_norm: true
 final_init: 3.0e-4
 bn_output: false  # true: batch norm before the conv actor's tanh too
+# own: the actor has its own conv encoder (the paper's), learning through dQ/da alone;
+# critic: the actor's fully connected layers read the critic's conv features, detached
+# (DrQ-v2's), the encoder learning from the TD loss; each update then runs the encoder once
+# on s and the target's once on s' (about half the update's FLOPs: bench/pixels.py)
+actor_encoder: own

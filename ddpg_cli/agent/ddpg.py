@@ -21,7 +21,7 @@ implementation, batch in, (stats, TD errors) out.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 if TYPE_CHECKING:
     from ddpg_cli.config import AgentConfig, NetworkConfig, TrainConfig
@@ -33,9 +33,18 @@ import numpy as np
 import torch
 from torch import nn
 
-from ddpg_cli.agent.networks import build_networks
+from ddpg_cli.agent.networks import ConvCritic, CriticFeatureActor, build_networks
 from ddpg_cli.agent.obs_norm import RunningNorm
-from ddpg_cli.agent.update import STATS, AutogradUpdate, Nets, Settings, Updater, precision_of, update_kind
+from ddpg_cli.agent.update import (
+    STATS,
+    AutogradUpdate,
+    CriticFeatureUpdate,
+    Nets,
+    Settings,
+    Updater,
+    precision_of,
+    update_kind,
+)
 from ddpg_cli.errors import UserError
 
 __all__ = ["DDPG", "STATS", "build_agent"]
@@ -73,6 +82,8 @@ class DDPG:
         if self.target_networks:
             self.actor_target = _frozen_copy(self.actor)
             self.critic_target = _frozen_copy(self.critic)
+            if isinstance(self.actor_target, CriticFeatureActor):  # the target critic's encoder
+                self.actor_target.share(cast(ConvCritic, self.critic_target).encoder)
             nets = Nets(self.actor, self.critic, self.actor_target, self.critic_target)
         else:
             nets = Nets(self.actor, self.critic)
@@ -80,10 +91,14 @@ class DDPG:
             Settings.of(agent_cfg), precision=precision_of(agent_cfg, self.update_kind, device)
         )
         self.precision = settings.precision
-        if self.update_kind == "fused":
+        if isinstance(self.actor, CriticFeatureActor):
+            self.updater: Updater = CriticFeatureUpdate(
+                nets, settings, device, compiled=self.update_kind == "compiled"
+            )
+        elif self.update_kind == "fused":
             from ddpg_cli.agent.fused import FusedUpdate
 
-            self.updater: Updater = FusedUpdate(nets, settings, device)
+            self.updater = FusedUpdate(nets, settings, device)
         else:
             self.updater = AutogradUpdate(nets, settings, device, compiled=self.update_kind == "compiled")
 
@@ -148,6 +163,8 @@ class DDPG:
             self.obs_norm.load_state_dict(state["obs_norm"])
         if actor_only:
             self.actor.load_state_dict(state["actor"])
+            if isinstance(self.actor, CriticFeatureActor):  # it acts through the critic's encoder
+                self.critic.load_state_dict(state["critic"])
         else:
             for name, m in self.modules().items():
                 m.load_state_dict(state[name])

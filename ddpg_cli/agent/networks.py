@@ -177,6 +177,17 @@ class ConvEncoder(nn.Module):
         return self.net(obs.contiguous(memory_format=torch.channels_last))
 
 
+def conv_actor_head(n_in: int, act_dim: int, net_cfg, bn: bool, output_bn: bool) -> nn.Sequential:
+    """A conv actor's fully connected layers on its encoder's features, then tanh."""
+    layers: list[nn.Module] = []
+    for n_out in net_cfg.hidden_sizes:
+        layers += _hidden(n_in, n_out, bn)
+        n_in = n_out
+    out = nn.Linear(n_in, act_dim)
+    final_init_(out, net_cfg.final_init)
+    return nn.Sequential(*layers, out, *([nn.BatchNorm1d(act_dim)] if output_bn else []), nn.Tanh())
+
+
 class ConvActor(nn.Module):
     """Pixels -> conv encoder -> fully connected layers -> tanh."""
 
@@ -185,14 +196,7 @@ class ConvActor(nn.Module):
         `output_bn`: before the output tanh too (network.bn_output)."""
         super().__init__()
         self.encoder = ConvEncoder(obs_shape, net_cfg.filters, net_cfg.conv_layers, bn)
-        layers: list[nn.Module] = []
-        n_in = self.encoder.out_dim
-        for n_out in net_cfg.hidden_sizes:
-            layers += _hidden(n_in, n_out, bn)
-            n_in = n_out
-        out = nn.Linear(n_in, act_dim)
-        final_init_(out, net_cfg.final_init)
-        self.head = nn.Sequential(*layers, out, *([nn.BatchNorm1d(act_dim)] if output_bn else []), nn.Tanh())
+        self.head = conv_actor_head(self.encoder.out_dim, act_dim, net_cfg, bn, output_bn)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.head(self.encoder(obs))
@@ -200,6 +204,41 @@ class ConvActor(nn.Module):
     def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
         """The output before its tanh (agent.actor_pre_tanh_penalty)."""
         return self.head[:-1](self.encoder(obs))
+
+
+class CriticFeatureActor(nn.Module):
+    """network.actor_encoder=critic: the actor reads its critic's conv features, detached
+    (DrQ-v2's arrangement), through fully connected layers of its own. The encoder is the
+    critic's (its parameters, optimiser, decay and checkpoint entry are the critic's) and
+    learns from the TD loss alone; the actor's loss reaches only its own layers. A target
+    actor reads the target critic's encoder (`share`)."""
+
+    def __init__(self, encoder: ConvEncoder, act_dim: int, net_cfg, bn: bool, output_bn: bool = False):
+        super().__init__()
+        self.share(encoder)
+        self.head = conv_actor_head(encoder.out_dim, act_dim, net_cfg, bn, output_bn)
+
+    def share(self, encoder: ConvEncoder) -> None:
+        """Read `encoder`'s features from now on (held, not registered: it is not a part
+        of this module's parameters or state)."""
+        self._shared = (encoder,)
+
+    @property
+    def encoder(self) -> ConvEncoder:
+        return self._shared[0]
+
+    def train(self, mode: bool = True):
+        """The shared encoder follows (its batch norm, where the critic has one, acts on
+        running statistics when the actor acts in eval mode)."""
+        self.encoder.train(mode)
+        return super().train(mode)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(obs).detach())
+
+    def pre_tanh(self, obs: torch.Tensor) -> torch.Tensor:
+        """The output before its tanh (agent.actor_pre_tanh_penalty)."""
+        return self.head[:-1](self.encoder(obs).detach())
 
 
 class ConvCritic(nn.Module):
@@ -219,7 +258,11 @@ class ConvCritic(nn.Module):
         self.head = nn.Sequential(*layers, out)
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return self.head(torch.cat([self.encoder(obs), action], dim=-1)).squeeze(-1)
+        return self.head_on(self.encoder(obs), action)
+
+    def head_on(self, features: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Q from the encoder's features of s and the action."""
+        return self.head(torch.cat([features, action], dim=-1)).squeeze(-1)
 
 
 class ResidualBlock(nn.Module):
@@ -345,7 +388,8 @@ def conv_networks(
     actor_bn: bool,
     critic_bn: bool,
 ) -> tuple[nn.Module, nn.Module]:
-    """build_networks' pixel networks: ConvActor and ConvCritic(s), batch norm where asked."""
+    """build_networks' pixel networks: ConvActor and ConvCritic(s), batch norm where asked;
+    with network.actor_encoder=critic a CriticFeatureActor on the one ConvCritic's encoder."""
     bn, scope = bool(net_cfg.batch_norm), str(net_cfg.bn_scope)
     if len(obs_shape) != 3:
         raise ValueError(f"network=conv needs image observations, got shape {obs_shape}")
@@ -353,13 +397,25 @@ def conv_networks(
         raise UserError("network.bn_scope=input is for network=mlp: conv networks have no state-input layer")
     if net_cfg.critic_layer_norm:
         raise UserError("network.critic_layer_norm is for network=mlp")
-    conv_critic = (
-        ConvCritic(obs_shape, act_dim, net_cfg, critic_bn)
-        if critics == 1
-        else Critics([ConvCritic(obs_shape, act_dim, net_cfg, critic_bn) for _ in range(critics)])
-    )
     output_bn = bool(net_cfg.bn_output) and actor_bn
-    conv_actor = ConvActor(obs_shape, act_dim, net_cfg, actor_bn, output_bn=output_bn)
+    conv_actor: nn.Module
+    conv_critic: nn.Module
+    if net_cfg.actor_encoder == "critic":
+        if critics != 1:
+            raise UserError(
+                f"network.actor_encoder=critic reads one critic's encoder; agent.critics={critics} "
+                "has several: use network.actor_encoder=own"
+            )
+        shared = ConvCritic(obs_shape, act_dim, net_cfg, critic_bn)
+        conv_actor = CriticFeatureActor(shared.encoder, act_dim, net_cfg, actor_bn, output_bn)
+        conv_critic = shared
+    else:
+        conv_critic = (
+            ConvCritic(obs_shape, act_dim, net_cfg, critic_bn)
+            if critics == 1
+            else Critics([ConvCritic(obs_shape, act_dim, net_cfg, critic_bn) for _ in range(critics)])
+        )
+        conv_actor = ConvActor(obs_shape, act_dim, net_cfg, actor_bn, output_bn=output_bn)
     for net in (conv_actor, conv_critic):
         configure_batch_norm_(net, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
     return conv_actor, conv_critic

@@ -302,19 +302,35 @@ class AutogradUpdate:
         if self.s.bootstrap_bn == "eval":  # running statistics (no-op without batch norm)
             actor_t.eval()
             critic_t.eval()
-        next_a = rules.target_action(actor_t(next_obs), self.s.target_noise, self.s.target_noise_clip)
-        next_q = critic_t(next_obs, next_a)
+        next_q = self.bootstrap_q(actor_t, critic_t, next_obs)
         actor_t.train()
         critic_t.train()
         if next_q.dim() == 2:  # several critics: clipped double Q
             next_q = rules.clipped_min(next_q)
         return rules.bellman_target(reward, next_q, terminated, discount, self.s.gamma, self.s.reward_scale)
 
+    def bootstrap_q(self, actor_t: nn.Module, critic_t: nn.Module, next_obs) -> torch.Tensor:
+        """Q'(s', a') of each target critic, a' = mu'(s') with agent.target_noise's noise."""
+        next_a = rules.target_action(actor_t(next_obs), self.s.target_noise, self.s.target_noise_clip)
+        return critic_t(next_obs, next_a)
+
+    def critic_q(self, obs, action) -> torch.Tensor:
+        """Q(s, a) of each online critic, with autograd: (batch,), or (critics, batch)."""
+        return self.nets.critic(obs, action)
+
+    def policy_q(self, obs) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Q_1(s, mu(s)), and the actor's pre-tanh output where agent.actor_pre_tanh_penalty
+        needs it: what the actor's loss is made of."""
+        actor, critic = self.nets.actor, self.nets.critic
+        q_of = critic.heads[0] if isinstance(critic, Critics) else critic
+        pre = cast(Any, actor).pre_tanh(obs) if self.s.pre_tanh_penalty else None  # Actor's, ConvActor's
+        mu = torch.tanh(pre) if pre is not None else actor(obs)
+        return q_of(obs, mu), pre
+
     def critic_step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
         """One Adam step of the critic(s) on the Bellman target; returns the TD errors."""
-        critic = self.nets.critic
         y = self.bellman_target(reward, next_obs, terminated, discount)
-        q = critic(obs, action)  # (batch,), or (critics, batch)
+        q = self.critic_q(obs, action)  # (batch,), or (critics, batch)
         critic_loss = rules.critic_loss(q, y, weights, self.s.huber)  # each critic learns y
         td_error = ((q[0] if q.dim() == 2 else q) - y).detach()
         self.critic_opt.zero_grad()
@@ -328,12 +344,9 @@ class AutogradUpdate:
     def actor_step(self, obs) -> None:
         """One Adam step of the actor up the (first) critic's Q (less the pre-tanh penalty),
         then the soft target update."""
-        actor, critic = self.nets.actor, self.nets.critic
+        critic = self.nets.critic
         critic.requires_grad_(False)
-        q_of = critic.heads[0] if isinstance(critic, Critics) else critic
-        pre = cast(Any, actor).pre_tanh(obs) if self.s.pre_tanh_penalty else None  # Actor's, ConvActor's
-        mu = torch.tanh(pre) if pre is not None else actor(obs)
-        actor_loss = rules.actor_loss(q_of(obs, mu), pre, self.s.pre_tanh_penalty)
+        actor_loss = rules.actor_loss(*self.policy_q(obs), self.s.pre_tanh_penalty)
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
@@ -344,3 +357,37 @@ class AutogradUpdate:
                 rules.polyak_(self._targets, self._online, self.s.tau)
             if self._bn_pairs is not None:
                 rules.polyak_(*self._bn_pairs, self.s.tau)
+
+
+class CriticFeatureUpdate(AutogradUpdate):
+    """The autograd update for network.actor_encoder=critic (networks.CriticFeatureActor):
+    the same losses, each conv encoder run once an update. The online critic's encoder
+    reads s once, with autograd for the critic's loss; its features, detached, are what
+    the actor's step reads (computed before the critic's step, as DrQ-v2's update does).
+    The target critic's encoder reads s' once, for both target heads."""
+
+    def __init__(self, nets: Nets, settings: Settings, device: torch.device, compiled: bool = False):
+        super().__init__(nets, settings, device, compiled)
+        self._features: torch.Tensor | None = None
+
+    def bootstrap_q(self, actor_t: nn.Module, critic_t: nn.Module, next_obs) -> torch.Tensor:
+        conv_critic = cast(Any, critic_t)  # a ConvCritic
+        h = conv_critic.encoder(next_obs)
+        mu = cast(Any, actor_t).head(h)
+        next_a = rules.target_action(mu, self.s.target_noise, self.s.target_noise_clip)
+        return conv_critic.head_on(h, next_a)
+
+    def critic_q(self, obs, action) -> torch.Tensor:
+        conv_critic = cast(Any, self.nets.critic)
+        h = conv_critic.encoder(obs)
+        self._features = h.detach()
+        return conv_critic.head_on(h, action)
+
+    def policy_q(self, obs) -> tuple[torch.Tensor, torch.Tensor | None]:
+        h = self._features
+        if h is None or h.shape[0] != obs.shape[0]:
+            raise RuntimeError("the actor's step reads the features of this update's critic step")
+        head = cast(Any, self.nets.actor).head
+        pre = head[:-1](h) if self.s.pre_tanh_penalty else None
+        mu = torch.tanh(pre) if pre is not None else head(h)
+        return cast(Any, self.nets.critic).head_on(h, mu), pre
