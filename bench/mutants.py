@@ -192,6 +192,16 @@ MUTANTS = {
         "critic_lr=float(agent_cfg.critic_lr),",
         "critic_lr=float(agent_cfg.actor_lr),",
     ),
+    "the pixel critic's conv-only decay covers its fully connected weights too": (
+        "ddpg_cli/agent/networks.py",
+        'if scope != "conv_weights" or isinstance(m, nn.Conv2d)}',
+        "}",
+    ),
+    "the target actor reads the online critic's encoder": (
+        "ddpg_cli/agent/ddpg.py",
+        "self.actor_target.share(cast(ConvCritic, self.critic_target).encoder)",
+        "self.actor_target.share(cast(ConvCritic, self.critic).encoder)",
+    ),
     # ---- evaluation --------------------------------------------------------------------
     "an evaluation reports its first episode only": (
         EVAL,
@@ -214,6 +224,17 @@ MUTANTS = {
         STATE,
         'redone = truncate_metrics(run_dir / "metrics.csv", frame)',
         "redone = 0",
+    ),
+    # ---- stopping and requeueing ----------------------------------------------------------
+    "SLURM's warning stops the run at once, mid-episode": (
+        LOOP,
+        "if episode_over or signal.Signals(self.signum).name not in self.WARNINGS:",
+        "if True:",
+    ),
+    "a requeued sweep job trains its interrupted run afresh": (
+        "ddpg_cli/runs.py",
+        'stopped = status in ("interrupted", "crashed", "running")',
+        "stopped = False",
     ),
 }
 
