@@ -246,6 +246,30 @@ def test_the_paper_figure_sweeps_every_task_and_variant_on_fresh_seeds():
         assert cfg.agent.target_networks and cfg.network.batch_norm and cfg.network.bn_scope == "actor"
 
 
+def test_the_figure_at_its_longer_budgets_keeps_the_seeds_and_one_sweep_root():
+    """Issue 40's 1M-frame low-dim runs and issue 39's 500k-frame pixel cells: the figure's
+    seeds, its settings but the budget, and one sweep root, so one `ddpg plot` reads both."""
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.runtime import validate_train
+
+    experiment = REPO / "conf" / "experiment"
+    lowdim = OmegaConf.load(experiment / "paper_figure_1m.yaml")
+    pixels = OmegaConf.load(experiment / "paper_figure_pixels_500k.yaml")
+    root = "outputs/multirun/paper_figure_1m/"
+    for sweep in (lowdim.hydra.sweep, pixels.hydra.sweep):
+        assert OmegaConf.to_container(sweep)["dir"].startswith(root)  # unresolved: ${now:...} after
+    assert str(lowdim.hydra.sweeper.params.seed) == "200,201,202"
+    low = validate_train(compose(["+experiment=paper_figure_1m", "env=walker_walk", "variant=dpg"]))
+    assert low.train.frames == 1_000_000 and low.network.kind == "mlp" and not low.agent.target_networks
+    for env in ("cartpole_balance", "cartpole_swingup", "reacher_easy"):
+        cfg = validate_train(compose(["+experiment=paper_figure_pixels_500k", f"env={env}", "seed=200"]))
+        assert cfg.env.pixels and cfg.train.frames == 500_000 and cfg.checkpoint.buffer
+        assert cfg.buffer.capacity * 3 >= cfg.train.frames  # no eviction: the replay of the paper's 1e6
+        figure = validate_train(compose(["+experiment=paper_figure_pixels", f"env={env}"]))
+        assert cfg.network == figure.network and cfg.agent == figure.agent  # the budget alone differs
+
+
 def test_the_sample_efficiency_runs_keep_development_and_report_seeds_apart():
     """Issue 31's protocol: choices on seeds 0-4 of the four development tasks; reports on
     seeds 100-104 there (held-out tasks on 100-102), never a development seed."""

@@ -248,7 +248,13 @@ def test_memory_check_says_what_fits():
 
 
 def test_pixel_agent_uses_conv_nets_and_uint8_storage():
-    cfg = pixel_cfg()
+    # the readings (docs/results/pixel_readings): the actor on the critic's features, batch
+    # norm before its tanh, the critic's decay on its conv kernels
+    chosen = pixel_cfg()
+    assert chosen.network.actor_encoder == "critic" and chosen.network.bn_output
+    assert chosen.agent.critic_weight_decay == 1e-2 and chosen.agent.critic_weight_decay_scope == "conv_weights"
+    # the paper's layout: an encoder of the actor's own
+    cfg = pixel_cfg("network.actor_encoder=own", "network.bn_output=false")
     assert cfg.network.kind == "conv" and cfg.agent.batch_size == 16
     assert cfg.network.final_init == 3e-4 and list(cfg.network.hidden_sizes) == [200, 200]
     agent = DDPG(cfg.agent, cfg.network, (9, 64, 64), 1, torch.device("cpu"))
@@ -265,12 +271,13 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
         DDPG(cfg.agent, pixel_cfg("network.bn_scope=input").network, (9, 64, 64), 1, torch.device("cpu"))
     # none before the actor's tanh unless network.bn_output asks (and the actor has batch norm)
     assert [type(m).__name__ for m in agent.actor.head][-2:] == ["Linear", "Tanh"]
-    out_bn = DDPG(cfg.agent, pixel_cfg("network.bn_output=true").network, (9, 64, 64), 1, torch.device("cpu"))
+    own_bn_out = pixel_cfg("network.actor_encoder=own")
+    out_bn = DDPG(cfg.agent, own_bn_out.network, (9, 64, 64), 1, torch.device("cpu"))
     assert [type(m).__name__ for m in out_bn.actor.head][-3:] == ["Linear", "BatchNorm1d", "Tanh"]
     assert out_bn.actor.head[-2].num_features == 1
     pre = out_bn.actor.train().pre_tanh(torch.rand(8, 9, 64, 64))  # centred over the batch
     assert abs(float(pre.mean())) < 1e-7
-    critic_only = pixel_cfg("network.bn_output=true", "network.bn_scope=critic")
+    critic_only = pixel_cfg("network.actor_encoder=own", "network.bn_scope=critic")
     no_actor_bn = DDPG(critic_only.agent, critic_only.network, (9, 64, 64), 1, torch.device("cpu"))
     assert [type(m).__name__ for m in no_actor_bn.actor.head][-2:] == ["Linear", "Tanh"]
     assert hasattr(agent, "critic_target")

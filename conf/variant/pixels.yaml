@@ -18,6 +18,10 @@ agent:
   target_networks: true
   batch_size: 16
   update: autograd  # the fused update is written for MLP networks
+  # the paper's L2 decay of 1e-2 on Q, on the critic's conv kernels only (a departure: on its
+  # fully connected layers, which see the action, the decay flattened Q in the action and the
+  # runs stayed at random; docs/results/pixel_readings)
+  critic_weight_decay_scope: conv_weights
 buffer:
   # The paper's buffer holds 1e6 transitions; at 36,864 bytes an observation (9x64x64) that
   # is 37 GB. 1M frames at repeat 3 store 335,000 slots (333,334 agent steps and one final

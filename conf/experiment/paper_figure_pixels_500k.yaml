@@ -1,0 +1,26 @@
+# @package _global_
+# Issue 39: the figure's pixel cells at a budget that can show them: target networks and
+# batch norm from 64x64 renders (variant=pixels with the readings of
+# docs/results/pixel_readings), cartpole_balance, cartpole_swingup and reacher_easy x the
+# fresh seeds 200-202, 500k frames each (167k agent steps; 1M where a curve still rises at
+# 500k, by resume= on the machine that holds the checkpoint). Into the 1M figure's sweep root,
+# so one `ddpg plot` puts them beside low-dim target_bn at the same frames (Table 1's pix
+# column and claim (c) compare at the last frame count both have). The replay is saved with
+# each checkpoint (about 6 GB at 500k frames), so a run stopped by SIGTERM at a session's end
+# continues exactly where its machine is kept.
+# At about 70 frames/s on a loaded AMD EPYC core (network.actor_encoder=critic: 1.59x the own
+# encoder's frames/s, bench/pixels.py) a run is about 2 hours: 9 runs, 18 core-hours.
+#   ddpg train -m +experiment=paper_figure_pixels_500k threads=1 env=<task> seed=<s>
+#   ddpg plot outputs/multirun/paper_figure_1m
+defaults:
+  - paper_figure_pixels
+
+train:
+  frames: 500000
+checkpoint:
+  every: 100000
+  buffer: true
+
+hydra:
+  sweep:
+    dir: outputs/multirun/paper_figure_1m/${now:%Y-%m-%d}/pixels-${now:%H-%M-%S}
