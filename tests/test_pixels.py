@@ -252,7 +252,8 @@ def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     # norm before its tanh, the critic's decay on its conv kernels
     chosen = pixel_cfg()
     assert chosen.network.actor_encoder == "critic" and chosen.network.bn_output
-    assert chosen.agent.critic_weight_decay == 1e-2 and chosen.agent.critic_weight_decay_scope == "conv_weights"
+    decay = chosen.agent
+    assert decay.critic_weight_decay == 1e-2 and decay.critic_weight_decay_scope == "conv_weights"
     # the paper's layout: an encoder of the actor's own
     cfg = pixel_cfg("network.actor_encoder=own", "network.bn_output=false")
     assert cfg.network.kind == "conv" and cfg.agent.batch_size == 16
