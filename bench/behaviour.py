@@ -10,6 +10,10 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
   default (so the record made before it still applies);
 - pixels_repeat: the same with the paper's observation (env.pixel_obs=repeat, the default).
 
+The pixel rows run variant=pixels as it is: its record was made again when the variant took
+the pixel readings (137cd6c: the actor on the critic's features, bn_output, the conv-only
+decay), after the code that adds them had been found identical on all five runs (08577c5).
+
     .venv/bin/python bench/behaviour.py --write   # record this CPU's bench/results/behaviour*.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
     .venv/bin/python bench/behaviour.py --only pixels --write   # record one run, keep the rest
