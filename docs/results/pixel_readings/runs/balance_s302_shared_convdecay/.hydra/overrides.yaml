@@ -1,0 +1,14 @@
+- env=cartpole_balance
+- variant=pixels
+- network.bn_output=true
+- train.frames=100000
+- eval.every=20000
+- eval.episodes=10
+- checkpoint.every=100000
+- checkpoint.buffer=false
+- logger.progress=false
+- logger.tensorboard=false
+- threads=1
+- network.actor_encoder=critic
+- agent.critic_weight_decay_scope=conv_weights
+- seed=302
