@@ -8,8 +8,9 @@
 # column and claim (c) compare at the last frame count both have). The replay is saved with
 # each checkpoint (about 6 GB at 500k frames), so a run stopped by SIGTERM at a session's end
 # continues exactly where its machine is kept.
-# At about 70 frames/s on a loaded AMD EPYC core (network.actor_encoder=critic: 1.59x the own
-# encoder's frames/s, bench/pixels.py) a run is about 2 hours: 9 runs, 18 core-hours.
+# Two at a time on the 2-core AMD EPYC the first two ran at 54-57 frames/s (70-76 for a
+# 100k-frame reading beside a low-dim run; network.actor_encoder=critic is 1.59x the own
+# encoder's frames/s, bench/pixels.py): about 2.5 hours a run, 9 runs about 22 core-hours.
 #   ddpg train -m +experiment=paper_figure_pixels_500k threads=1 env=<task> seed=<s>
 #   ddpg plot outputs/multirun/paper_figure_1m
 defaults:
