@@ -184,8 +184,10 @@ MUTANTS = {
     # ---- how the agent is built --------------------------------------------------------
     "the actor's target built afresh, not copied": (
         "ddpg_cli/agent/ddpg.py",
-        "self.actor_target = _frozen_copy(self.actor)",
-        "self.actor_target = _frozen_copy(build_networks(net_cfg, obs_shape, act_dim)[0].to(device))",
+        "self.actor_target, self.critic_target = _frozen_copies(self.actor, self.critic)",
+        "self.actor_target, self.critic_target = _frozen_copies(\n"
+        "                build_networks(net_cfg, obs_shape, act_dim)[0].to(device), self.critic\n"
+        "            )",
     ),
     "the critic learns at the actor's rate": (
         "ddpg_cli/agent/update.py",
@@ -197,10 +199,10 @@ MUTANTS = {
         'if scope != "conv_weights" or isinstance(m, nn.Conv2d)}',
         "}",
     ),
-    "the target actor reads the online critic's encoder": (
+    "the target actor and critic copied apart (the target actor on an encoder of its own)": (
         "ddpg_cli/agent/ddpg.py",
-        "self.actor_target.share(cast(ConvCritic, self.critic_target).encoder)",
-        "self.actor_target.share(cast(ConvCritic, self.critic).encoder)",
+        "targets = copy.deepcopy((actor, critic))",
+        "targets = (copy.deepcopy(actor), copy.deepcopy(critic))",
     ),
     # ---- evaluation --------------------------------------------------------------------
     "an evaluation reports its first episode only": (

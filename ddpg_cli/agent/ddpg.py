@@ -21,7 +21,7 @@ implementation, batch in, (stats, TD errors) out.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from ddpg_cli.config import AgentConfig, NetworkConfig, TrainConfig
@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ddpg_cli.agent.networks import ConvCritic, CriticFeatureActor, build_networks
+from ddpg_cli.agent.networks import CriticFeatureActor, build_networks
 from ddpg_cli.agent.obs_norm import RunningNorm
 from ddpg_cli.agent.update import (
     STATS,
@@ -50,11 +50,14 @@ from ddpg_cli.errors import UserError
 __all__ = ["DDPG", "STATS", "build_agent"]
 
 
-def _frozen_copy(module: nn.Module) -> nn.Module:
-    """A target copy: no gradients, and (like the online nets in an update) in train mode."""
-    target = copy.deepcopy(module)
-    target.requires_grad_(False)
-    return target
+def _frozen_copies(actor: nn.Module, critic: nn.Module) -> tuple[nn.Module, nn.Module]:
+    """Target copies: no gradients, and (like the online nets in an update) in train mode.
+    Copied together, so what the online nets share the targets share: with
+    network.actor_encoder=critic the target actor reads the target critic's encoder."""
+    targets = copy.deepcopy((actor, critic))
+    for target in targets:
+        target.requires_grad_(False)
+    return targets
 
 
 class DDPG:
@@ -80,10 +83,7 @@ class DDPG:
         self.critic = critic.to(device)
         self.target_networks = bool(agent_cfg.target_networks)
         if self.target_networks:
-            self.actor_target = _frozen_copy(self.actor)
-            self.critic_target = _frozen_copy(self.critic)
-            if isinstance(self.actor_target, CriticFeatureActor):  # the target critic's encoder
-                self.actor_target.share(cast(ConvCritic, self.critic_target).encoder)
+            self.actor_target, self.critic_target = _frozen_copies(self.actor, self.critic)
             nets = Nets(self.actor, self.critic, self.actor_target, self.critic_target)
         else:
             nets = Nets(self.actor, self.critic)

@@ -211,17 +211,12 @@ class CriticFeatureActor(nn.Module):
     (DrQ-v2's arrangement), through fully connected layers of its own. The encoder is the
     critic's (its parameters, optimiser, decay and checkpoint entry are the critic's) and
     learns from the TD loss alone; the actor's loss reaches only its own layers. A target
-    actor reads the target critic's encoder (`share`)."""
+    actor copied with its critic in one deepcopy reads the target critic's encoder."""
 
     def __init__(self, encoder: ConvEncoder, act_dim: int, net_cfg, bn: bool, output_bn: bool = False):
         super().__init__()
-        self.share(encoder)
+        self._shared = (encoder,)  # held, not registered: no part of this module's parameters or state
         self.head = conv_actor_head(encoder.out_dim, act_dim, net_cfg, bn, output_bn)
-
-    def share(self, encoder: ConvEncoder) -> None:
-        """Read `encoder`'s features from now on (held, not registered: it is not a part
-        of this module's parameters or state)."""
-        self._shared = (encoder,)
 
     @property
     def encoder(self) -> ConvEncoder:
