@@ -10,8 +10,8 @@ the pixel speed work: `before` (0c0d7e2, every physics frame rendered, NCHW conv
 this checkout (the paper's observation, env.pixel_obs=repeat: every physics frame rendered),
 `now_stack` the same with env.pixel_obs=stack (only each agent step's last frame rendered,
 what the earlier commits observe), `now_compiled` with agent.update=compiled, and
-`now_shared` with network.actor_encoder=critic (the actor on the critic's conv features,
-each encoder run once an update); `--only`
+`now_own` with network.actor_encoder=own (the actor's own conv encoder, the paper's; `now`
+has the variant's actor on the critic's features, each encoder run once an update); `--only`
 runs some of the rows. Rows alternate within
 each pair in fresh processes, one torch thread, `taskset` to core 0. Frames/s is
 bench/population.py's window: 4000 frames, 1000 of warm-up, measured from the end of the
@@ -24,9 +24,12 @@ The profile (this checkout, in-process, one thread): one update of the conv netw
 batch 16 (median ms, and its top operators by self time from torch.profiler), its FLOPs
 (torch's FlopCounterMode) against the rate the first conv layer alone reaches (the update's
 floor at that rate), acting on one observation, one 64x64 render and one physics frame.
-The same update with network.actor_encoder=critic beside it, alternating (its ms, FLOPs and
-the ratio). Where the CPU has bf16 units (AMX, AVX512-BF16), the same update under bf16 autocast,
-alternating with fp32 (the project has no bf16 conv path: this measures what one would buy).
+The same update with network.actor_encoder=own beside it, alternating (its ms, FLOPs and
+the ratio). bench/results/pixels_shared.json was written at 6121a95, when `now` had the own
+encoder, by `--only now now_shared` (now_shared was network.actor_encoder=critic): the same
+two rows as `--only now_own now` today. Where the CPU has bf16 units (AMX, AVX512-BF16), the
+same update under bf16 autocast, alternating with fp32 (the project has no bf16 conv path:
+this measures what one would buy).
 Writes bench/results/pixels.json; `--profile-only` redoes only the profile of OUT (a new
 file if OUT does not exist).
 """
@@ -53,7 +56,7 @@ ROWS = {
     "now": (),
     "now_stack": ("env.pixel_obs=stack",),
     "now_compiled": ("agent.update=compiled",),
-    "now_shared": ("network.actor_encoder=critic",),
+    "now_own": ("network.actor_encoder=own",),
 }
 """This checkout's rows: their overrides beside variant=pixels."""
 
@@ -88,8 +91,12 @@ def profile() -> dict:
     from ddpg_cli.envs import make_env
 
     register()
-    with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
-        cfg = typed(compose(config_name="train", overrides=["env=cartpole_balance", *PIXELS]))
+
+    def pixel_config(*extra: str):
+        with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
+            return typed(compose(config_name="train", overrides=["env=cartpole_balance", *PIXELS, *extra]))
+
+    cfg = pixel_config()
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     env = make_env(cfg.env, run_seed=0)
@@ -115,26 +122,19 @@ def profile() -> dict:
     out = {"update_ms": median_ms(lambda: agent.update(batches[next(i) % 4]), 40)}
     from torch.utils.flop_counter import FlopCounterMode
 
-    with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
-        shared_cfg = typed(
-            compose(
-                config_name="train",
-                overrides=["env=cartpole_balance", *PIXELS, *ROWS["now_shared"]],
-            )
-        )
-    shared = build_agent(shared_cfg, shape, 1, torch.device("cpu"))
-    own_ms, shared_ms = [], []
+    own = build_agent(pixel_config(*ROWS["now_own"]), shape, 1, torch.device("cpu"))
+    own_ms, now_ms = [], []
     for _ in range(3):  # alternating, so a drifting machine moves both
-        own_ms.append(median_ms(lambda: agent.update(batches[next(i) % 4]), 20))
-        shared_ms.append(median_ms(lambda: shared.update(batches[next(i) % 4]), 20))
-    with FlopCounterMode(display=False) as shared_flops:
-        shared.update(batches[0])
-    out["actor_encoder_critic"] = {
+        own_ms.append(median_ms(lambda: own.update(batches[next(i) % 4]), 20))
+        now_ms.append(median_ms(lambda: agent.update(batches[next(i) % 4]), 20))
+    with FlopCounterMode(display=False) as own_flops:
+        own.update(batches[0])
+    out["actor_encoder_own"] = {
         "update_ms_own": own_ms,
-        "update_ms_critic": shared_ms,
-        "speedup": statistics.median(a / b for a, b in zip(own_ms, shared_ms, strict=True)),
-        "update_gflop": shared_flops.get_total_flops() / 1e9,
-        "act_ms": median_ms(lambda: shared.act(obs), 200),
+        "update_ms_critic": now_ms,
+        "speedup": statistics.median(a / b for a, b in zip(own_ms, now_ms, strict=True)),
+        "update_gflop": own_flops.get_total_flops() / 1e9,
+        "act_ms": median_ms(lambda: own.act(obs), 200),
     }
     units = bf16_units()
     if units:  # what bf16 autocast would buy the conv update (not a path the project has)
@@ -279,11 +279,11 @@ def main() -> None:
         f"layer alone runs at {p['first_conv_gflop_per_s']:.0f} GFLOP/s, so the update at that rate would "
         f"take {p['update_floor_ms']:.1f} ms"
     )
-    sh = p["actor_encoder_critic"]
+    own = p["actor_encoder_own"]
     print(
-        f"network.actor_encoder=critic: update {statistics.median(sh['update_ms_critic']):.1f} ms against "
-        f"{statistics.median(sh['update_ms_own']):.1f} ms, {sh['speedup']:.2f}x (alternating), "
-        f"{sh['update_gflop']:.2f} GFLOP against {p['update_gflop']:.2f}; act {sh['act_ms']:.2f} ms"
+        f"network.actor_encoder=own: update {statistics.median(own['update_ms_own']):.1f} ms against "
+        f"{statistics.median(own['update_ms_critic']):.1f} ms, {own['speedup']:.2f}x slower (alternating), "
+        f"{own['update_gflop']:.2f} GFLOP against {p['update_gflop']:.2f}; act {own['act_ms']:.2f} ms"
     )
     for op in p["update_top_ops"]:
         print(f"  {op['op']:36} {op['share']:6.1%}  {op['calls_per_update']:5.1f} calls an update")
