@@ -20,6 +20,7 @@ from __future__ import annotations
 import os
 import signal
 import socket
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,11 +116,17 @@ class EpisodeStats:
         return row
 
 
+def _silent(unraisable) -> None:
+    """sys.unraisablehook once a second SIGINT has stopped the process: nothing printed."""
+
+
 class StopRequest:
     """SIGINT and SIGTERM ask the loop to stop after the current step, SIGUSR1 and SIGUSR2
     (SLURM's pre-emption or time-limit warning; a submitit job asks for USR2) at the end of
     the current episode (`due`); then it checkpoints and exits 0 (under SLURM the warning is
-    then passed on: `pass_on_preemption`). A second SIGINT stops at once."""
+    then passed on: `pass_on_preemption`). A second SIGINT stops at once: a KeyboardInterrupt
+    raised wherever the process is, so a checkpoint being written is abandoned and its temp
+    file removed (checkpoint._atomic_write)."""
 
     SIGNALS = ("SIGINT", "SIGTERM", "SIGUSR1", "SIGUSR2")
     WARNINGS = ("SIGUSR1", "SIGUSR2")  # the run has time left: stop at the episode's end
@@ -133,6 +140,10 @@ class StopRequest:
 
     def _handle(self, signum, frame) -> None:
         if self.signum is not None and signum == signal.SIGINT:
+            # The process goes down from here. An object the interrupt cut off mid-construction
+            # (np.savez's ZipFile while the replay is written) would print a finalizer's
+            # traceback at exit, after the one line that says the run stopped at once.
+            sys.unraisablehook = _silent
             raise KeyboardInterrupt
         self.signum = signum
         self.waited = 0

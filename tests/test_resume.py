@@ -2,21 +2,25 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import random
 import resource
 import signal
 import subprocess
+import sys
 import time
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from ddpg_cli import checkpoint
 from ddpg_cli.errors import Diverged
-from ddpg_cli.train import Trainer
+from ddpg_cli.train import StopRequest, Trainer
 from tests.conftest import (
     DDPG,
     REPO,
@@ -145,6 +149,33 @@ def test_second_sigint_stops_at_once_keeping_the_previous_checkpoint(tmp_path):
     assert child.returncode == 130 and "interrupted twice" in err
     assert "Traceback" not in err
     assert last_step(run_dir) == good and not any(ckpts.glob(".*.tmp"))
+
+
+def test_a_second_sigint_inside_a_replay_write_leaves_no_finalizer_traceback(tmp_path, monkeypatch):
+    """CI's failure at stop 45: the second Ctrl-C landed inside np.savez's ZipFile(), whose
+    __del__ on the half-made object printed a traceback after the one-line message."""
+    reported = []
+    monkeypatch.setattr(sys, "unraisablehook", reported.append)
+    init = zipfile.ZipFile.__init__
+
+    class Interrupting:  # ZipFile() reads .name just after it has set .fp, before ._writing
+        def __init__(self, file):
+            self._file = file
+
+        def __getattr__(self, attr):
+            if attr == "name":
+                signal.raise_signal(signal.SIGINT)  # the second Ctrl-C
+            return getattr(self._file, attr)
+
+    def interrupted(self, file, *args, **kwargs):
+        init(self, Interrupting(file), *args, **kwargs)
+
+    monkeypatch.setattr(zipfile.ZipFile, "__init__", interrupted)
+    with StopRequest(), pytest.raises(KeyboardInterrupt):
+        signal.raise_signal(signal.SIGINT)  # the first: stop after this step
+        checkpoint.save_arrays(tmp_path / "replay.npz", {"obs": np.zeros(3)})
+    gc.collect()  # the half-made ZipFile goes with the traceback that held it
+    assert reported == [] and list(tmp_path.iterdir()) == []  # nor a temp file
 
 
 @pytest.mark.thorough
