@@ -6,8 +6,10 @@
 # 500k, by resume= on the machine that holds the checkpoint). Into the 1M figure's sweep root,
 # so one `ddpg plot` puts them beside low-dim target_bn at the same frames (Table 1's pix
 # column and claim (c) compare at the last frame count both have). The replay is saved with
-# each checkpoint (about 6 GB at 500k frames), so a run stopped by SIGTERM at a session's end
-# continues exactly where its machine is kept.
+# each checkpoint (about 6 GB at 500k frames), so a run stopped by SIGTERM continues exactly
+# where its machine is kept. Send the SIGTERM yourself a few minutes before a session ends
+# (`pkill -TERM -f 'ddpg train'`, then wait for the processes to exit: the replay is GBs): the first two runs
+# were killed with their session and left no last.pt, only best.pt.
 # Two at a time on the 2-core AMD EPYC the first two ran at 54-57 frames/s (70-76 for a
 # 100k-frame reading beside a low-dim run; network.actor_encoder=critic is 1.59x the own
 # encoder's frames/s, bench/pixels.py): about 2.5 hours a run, 9 runs about 22 core-hours.
