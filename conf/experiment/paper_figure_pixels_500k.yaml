@@ -8,8 +8,8 @@
 # column and claim (c) compare at the last frame count both have). The replay is saved with
 # each checkpoint (about 6 GB at 500k frames), so a run stopped by SIGTERM continues exactly
 # where its machine is kept. Send the SIGTERM yourself a few minutes before a session ends
-# (`pkill -TERM -f 'ddpg train'`, then wait for the processes to exit: the replay is GBs): the first two runs
-# were killed with their session and left no last.pt, only best.pt.
+# (`pkill -TERM -f 'ddpg train'`, then wait for the processes to exit: the replay is GBs):
+# the first two runs were killed with their session and left no last.pt, only best.pt.
 # Two at a time on the 2-core AMD EPYC, one a core, the first two finished runs took 7191 and
 # 7265 s (69-70 frames/s; an earlier pair beside a session's tests ran at 54-57):
 # about 2 hours a run, 9 runs about 18 core-hours (network.actor_encoder=critic is 1.59x the
