@@ -161,6 +161,13 @@ def score_rows(table, randoms: dict[str, float]) -> list[dict]:
     return rows
 
 
+def _cpu(entry: dict) -> str:
+    """A provenance entry's CPU with torch's instruction set where it was recorded ("AMD EPYC
+    (AVX512)"); entries from before that field name the model only."""
+    cap = entry.get("cpu_capability")
+    return f"{entry['cpu']} ({cap})" if cap else entry["cpu"]
+
+
 def provenance_notes(table: dict[str, dict[str, list[Run]]]) -> list[str]:
     """One line for each task's group whose runs trained on more than one commit or CPU, with
     uncommitted changes, or without a provenance.json (runs from before it was written)."""
@@ -172,7 +179,7 @@ def provenance_notes(table: dict[str, dict[str, list[Run]]]) -> list[str]:
             runs = table[task][group]
             entries = [read_provenance(r.path) for r in runs]
             commits = sorted({(e["commit"] or "no git")[:7] for es in entries for e in es})
-            cpus = sorted({e["cpu"] for es in entries for e in es})
+            cpus = sorted({_cpu(e) for es in entries for e in es})
             dirty = sum(any(e.get("dirty") for e in es) for es in entries)
             unknown = sum(not es for es in entries)
             parts = []

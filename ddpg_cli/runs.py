@@ -359,9 +359,21 @@ def source_commit() -> tuple[str | None, bool | None]:
     return head.stdout.strip(), bool(changes.stdout.strip()) if changes.returncode == 0 else None
 
 
+def cpu_capability() -> str | None:
+    """The instruction set torch dispatches its CPU kernels to ("AVX512", "AVX2", ...): two
+    machines that both call themselves "AMD EPYC" may differ here, and so in their floats."""
+    try:
+        import torch
+
+        return str(torch.backends.cpu.get_cpu_capability())
+    except (ImportError, AttributeError, RuntimeError):
+        return None
+
+
 def provenance() -> dict:
     """What this process trains with: the source's commit (and whether its tree was clean),
-    the CPU, Python and the versions of the packages a learning curve depends on."""
+    the CPU and the instruction set torch uses on it, Python and the versions of the packages
+    a learning curve depends on."""
     import sys
     from importlib import metadata
 
@@ -373,7 +385,13 @@ def provenance() -> dict:
         except metadata.PackageNotFoundError:
             versions[name] = None
     versions["python"] = sys.version.split()[0]
-    return {"commit": commit, "dirty": dirty, "cpu": cpu_model(), "versions": versions}
+    return {
+        "commit": commit,
+        "dirty": dirty,
+        "cpu": cpu_model(),
+        "cpu_capability": cpu_capability(),
+        "versions": versions,
+    }
 
 
 def record_provenance(run_dir: Path, frame: int) -> None:

@@ -264,6 +264,7 @@ def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_p
     a = {"from_frame": 0, "commit": "a" * 40, "dirty": False, "cpu": "AMD EPYC"}
     b = {**a, "commit": "b" * 40}
     intel = {**a, "cpu": "Intel Xeon"}
+    avx512 = {**a, "cpu_capability": "AVX512"}  # same model name, torch's kernels told apart
     table = {
         "cartpole-swingup": {
             "same": [run("s1", a), run("s2", a)],
@@ -271,6 +272,8 @@ def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_p
             "resumed elsewhere": [run("r1", a, {**intel, "from_frame": 100}), run("r2", a)],
             "dirty": [run("d1", {**a, "dirty": True}), run("d2", a)],
             "old": [run("o1"), run("o2", a)],
+            "isa": [run("i1", avx512), run("i2", a)],
+            "same isa": [run("j1", avx512), run("j2", avx512)],
         }
     }
     notes = "\n".join(provenance_notes(table))
@@ -279,3 +282,5 @@ def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_p
     assert "resumed elsewhere: 2 CPUs (AMD EPYC, Intel Xeon)" in notes
     assert "dirty: 1 of 2 runs with uncommitted changes" in notes
     assert "old: 1 of 2 runs record no provenance" in notes
+    assert "isa: 2 CPUs (AMD EPYC, AMD EPYC (AVX512))" in notes
+    assert "same isa" not in notes

@@ -139,6 +139,7 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
     commit = head.stdout.strip() if (REPO / ".git").exists() and head.returncode == 0 else None
     assert {e["commit"] for e in entries} == {commit}
     assert all(e["cpu"] and e["versions"]["torch"] == torch.__version__ for e in entries)
+    assert {e["cpu_capability"] for e in entries} == {torch.backends.cpu.get_cpu_capability()}
 
 
 def pixel_episode(env, rng, steps: int):
