@@ -8,9 +8,12 @@ first state coordinate at the start and the end (state observations only); and, 
 states visited, the critic's Q at the actor's action, the argmax of Q over 21 actions in
 [-1, 1] (one action dimension: the grid is on the first), whether it agrees in sign with the
 actor, and how much Q varies across the action range (a flat Q in a gives the actor no
-gradient). The networks read the observations as in training (pixels scaled, states
-normalised where network.obs_norm is on); the actions are recomputed in one batch and must
-match those taken.
+gradient). For a conv critic: the shares of its encoder's output features that are on (above
+0) in some visited state and that are not constant across them (none: the encoder is blind,
+and the critic and an actor reading its features are constant in the state), and the rms of
+each conv kernel (an L2 decay that outweighs the TD gradient drives them to zero). The
+networks read the observations as in training (pixels scaled, states normalised where
+network.obs_norm is on); the actions are recomputed in one batch and must match those taken.
 """
 
 from __future__ import annotations
@@ -72,6 +75,17 @@ def diagnose(path: str) -> dict:
         )
         q_pi = agent.critic(x, a_pi)
     best_a = grid[qs.argmax(1)].numpy()
+    encoder = getattr(agent.critic, "encoder", None)
+    if encoder is not None:  # a conv critic: does its encoder still see the state?
+        with torch.no_grad():
+            features = encoder(x)
+        on = float((features > 0).any(0).float().mean())
+        varying = float((features.std(0) > 0).float().mean())
+        kernel_rms = [
+            float(m.weight.detach().pow(2).mean().sqrt())
+            for m in encoder.modules()
+            if isinstance(m, torch.nn.Conv2d)
+        ]
     out = {
         "return": total,
         "action_mean": float(acts.mean()),
@@ -81,6 +95,10 @@ def diagnose(path: str) -> dict:
         "argmax_agrees": float(np.mean(np.sign(best_a) == np.sign(acts[:, 0]))),
         "q_range": float((qs.max(1).values - qs.min(1).values).mean()),
     }
+    if encoder is not None:
+        out["features_on"] = on
+        out["features_varying"] = varying
+        out["kernel_rms"] = kernel_rms
     print(f"{path}: step {d['step']} return {total:.1f}")
     print(
         f"  actions: mean {acts.mean():+.3f}, |a|>0.99: {np.mean(np.abs(acts) > 0.99):.2f}, "
@@ -96,6 +114,12 @@ def diagnose(path: str) -> dict:
         f"agree sign with mu: {out['argmax_agrees']:.2f}; "
         f"Q range over a (mean over states): {out['q_range']:.2f}"
     )
+    if encoder is not None:
+        print(
+            f"  critic conv features: {on:.0%} of {features.shape[1]} on (> 0) in some state, "
+            f"{varying:.0%} not constant across the states; "
+            f"conv kernels' rms per layer {' / '.join(f'{r:.2g}' for r in kernel_rms)}"
+        )
     return out
 
 

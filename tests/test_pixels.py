@@ -316,6 +316,19 @@ def test_pixels_train_run(tmp_path):
 
     out = diagnose(run_dir / "checkpoints" / "last.pt")
     assert 0.0 <= out["saturated"] <= 1.0 and out["q_range"] >= 0.0
+    assert out["features_on"] > 0 and out["features_varying"] > 0
+    assert len(out["kernel_rms"]) == 3 and min(out["kernel_rms"]) > 0
+    # an encoder with its kernels at zero and no bias above it sees nothing: the reading says so
+    from ddpg_cli import checkpoint
+
+    blind = checkpoint.load(run_dir / "checkpoints" / "last.pt")
+    for name, value in blind["agent"]["critic"].items():
+        if name.startswith("encoder."):
+            value.zero_()
+    checkpoint.save(run_dir / "checkpoints" / "blind.pt", blind)
+    out = diagnose(run_dir / "checkpoints" / "blind.pt")
+    assert out["features_on"] == 0.0 and out["features_varying"] == 0.0
+    assert out["kernel_rms"] == [0.0, 0.0, 0.0]
 
 
 def test_a_config_stored_before_pixel_obs_resumes_stacking_agent_steps():
