@@ -13,16 +13,20 @@ seed, must be identical across a refactor (the wall_time and sps columns aside):
 The pixel rows run variant=pixels as it is: its record was made again when the variant took
 the pixel readings (137cd6c: the actor on the critic's features, bn_output, the conv-only
 decay), after the code that adds them had been found identical on all five runs (08577c5).
+They pin the critic's decay at the 1e-2 the variant had then (on the conv kernels): the
+variant dropped it later, and the same rows keep that record valid.
 
     .venv/bin/python bench/behaviour.py --write   # record this CPU's bench/results/behaviour*.json
     .venv/bin/python bench/behaviour.py           # compare against it; exit 1 on a difference
     .venv/bin/python bench/behaviour.py --only pixels --write   # record one run, keep the rest
 
-The record names the machine it was made on (CPU, torch): float rounding can differ
-between CPUs, so a difference on another CPU is not by itself a change of behaviour; re-record
-the reference there from the commit before the change. Each CPU keeps its own record
-(bench/results/behaviour.json, or behaviour_<vendor>.json once that is another CPU's, e.g.
-behaviour_intel.json): a comparison, and `--write`, use the record made on this machine.
+The record names the machine it was made on (CPU, torch's CPU capability, torch): float
+rounding can differ between CPUs, so a difference on another CPU is not by itself a change of
+behaviour; re-record the reference there from the commit before the change. Each CPU keeps
+its own record (bench/results/behaviour.json, behaviour_intel.json, and from when the
+capability was kept behaviour_<vendor>_<capability>.json, e.g. behaviour_amd_avx512.json: an
+AMD EPYC with AVX-512, whose pixel rows differ from behaviour.json's AMD EPYC while its state
+rows match): a comparison, and `--write`, use the record made on this machine.
 The record keeps each run's rows (without the timing columns), so a difference is shown as
 the first row that differs. Rows are read by column name into one fixed order, so renamed
 columns compare as the same (`step` is `frame`; an eval row's episode count, once in
@@ -41,7 +45,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from machine import cpu_model
+from machine import cpu_capability, cpu_model  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "bench" / "results" / "behaviour.json"
@@ -61,11 +65,21 @@ CONFIGS: dict[str, list[list[str]]] = {
     ],
     "pixels": [
         ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
-        + ["eval.every=1000", "checkpoint.every=1000", "env.pixel_obs=stack"]
+        + [
+            "eval.every=1000",
+            "checkpoint.every=1000",
+            "env.pixel_obs=stack",
+            "agent.critic_weight_decay=0.01",
+        ]
     ],
     "pixels_repeat": [
         ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
-        + ["eval.every=1000", "checkpoint.every=1000", "env.pixel_obs=repeat"]
+        + [
+            "eval.every=1000",
+            "checkpoint.every=1000",
+            "env.pixel_obs=repeat",
+            "agent.critic_weight_decay=0.01",
+        ]
     ],
 }
 
@@ -96,19 +110,30 @@ def rows_of(name: str, steps: list[list[str]], tmp: Path) -> list[list[str]]:
 def machine() -> dict[str, str]:
     import torch
 
-    return {"cpu": cpu_model(), "torch": torch.__version__}
+    return {"cpu": cpu_model(), "cpu_capability": cpu_capability() or "", "torch": torch.__version__}
 
 
-def record_for(here: dict[str, str]) -> Path:
-    """The record made on this machine, or where to make it: behaviour.json unless that is
-    another machine's, then behaviour_<vendor>.json (the CPU model's first word)."""
-    for path in sorted(RECORD.parent.glob("behaviour*.json")):
-        if json.loads(path.read_text()).get("machine") == here:
+def record_for(here: dict[str, str], writing: bool = False) -> Path:
+    """The record made on this machine, or where to make it. A record matches on its CPU
+    model, torch and torch's CPU capability (two machines both named "AMD EPYC" can differ
+    in it, and so in their convolutions' floats). To compare, a record from before the
+    capability was kept stands in when it matches on the rest and no record names this
+    capability; a record is never written over one of those. A new record is behaviour.json,
+    else behaviour_<vendor>_<capability>.json (the CPU model's first word)."""
+    records = [
+        (p, json.loads(p.read_text()).get("machine")) for p in sorted(RECORD.parent.glob("behaviour*.json"))
+    ]
+    for path, there in records:
+        if there == here:
+            return path
+    unnamed = {k: v for k, v in here.items() if k != "cpu_capability"}
+    for path, there in records:
+        if not writing and "cpu_capability" not in there and there == unnamed:
             return path
     if not RECORD.is_file():
         return RECORD
     vendor = re.sub(r"\(.*?\)|[^a-z0-9]", "", here["cpu"].split()[0].lower()) or "other"
-    return RECORD.with_name(f"behaviour_{vendor}.json")
+    return RECORD.with_name(f"behaviour_{vendor}_{here['cpu_capability'].lower() or 'unknown'}.json")
 
 
 def main() -> None:
@@ -121,7 +146,7 @@ def main() -> None:
         got = {name: rows_of(name, CONFIGS[name], Path(tmp)) for name in args.only}
     here = machine()
     if args.record is None:
-        args.record = record_for(here)
+        args.record = record_for(here, writing=args.write)
         if not args.write and not args.record.is_file():
             args.record = RECORD  # no record from this machine: compare with the first CPU's
     if args.write:

@@ -12,16 +12,22 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ddpg_cli.runs import Run, cpu_model  # noqa: E402
+from ddpg_cli.runs import Run, cpu_capability, cpu_model  # noqa: E402
 
-__all__ = ["cpu_model", "run_provenance", "versions"]
+__all__ = ["cpu_capability", "cpu_model", "run_provenance", "versions"]
 
 PACKAGES = ("ddpg", "torch", "numpy", "mujoco", "dm-control", "gymnasium", "hydra-core", "rliable")
 
 
 def versions() -> dict[str, str | None]:
-    """This machine's CPU, the versions of PACKAGES (None: not installed) and Python's."""
-    return {"cpu": cpu_model(), **{p: _version(p) for p in PACKAGES}, "python": sys.version.split()[0]}
+    """This machine's CPU and torch's capability on it, the versions of PACKAGES (None: not
+    installed) and Python's."""
+    return {
+        "cpu": cpu_model(),
+        "cpu_capability": cpu_capability(),
+        **{p: _version(p) for p in PACKAGES},
+        "python": sys.version.split()[0],
+    }
 
 
 def _version(package: str) -> str | None:
