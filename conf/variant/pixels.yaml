@@ -18,9 +18,14 @@ agent:
   target_networks: true
   batch_size: 16
   update: autograd  # the fused update is written for MLP networks
-  # the paper's L2 decay of 1e-2 on Q, on the critic's conv kernels only (a departure: on its
-  # fully connected layers, which see the action, the decay flattened Q in the action and the
-  # runs stayed at random; docs/results/pixel_readings)
+  # No L2 decay on the pixel critic (a departure from the paper's 1e-2 on Q): with Adam it
+  # takes the conv kernels towards zero while the TD gradient is still small (10-60x smaller
+  # after 150 updates), and an encoder whose features are all off never comes back: on
+  # cartpole_swingup seed 300 every feature was 0 from 50k frames on, on reacher_easy seed 200
+  # at 500k; on its fully connected layers the decay flattened Q in the action
+  # (docs/results/pixel_readings). A decay asked for (agent.critic_weight_decay=1e-2) reaches
+  # the conv kernels only.
+  critic_weight_decay: 0.0
   critic_weight_decay_scope: conv_weights
 buffer:
   # The paper's buffer holds 1e6 transitions; at 36,864 bytes an observation (9x64x64) that
