@@ -249,11 +249,11 @@ def test_memory_check_says_what_fits():
 
 def test_pixel_agent_uses_conv_nets_and_uint8_storage():
     # the readings (docs/results/pixel_readings): the actor on the critic's features, batch
-    # norm before its tanh, the critic's decay on its conv kernels
+    # norm before its tanh, no decay on the critic (one asked for reaches its conv kernels only)
     chosen = pixel_cfg()
     assert chosen.network.actor_encoder == "critic" and chosen.network.bn_output
     decay = chosen.agent
-    assert decay.critic_weight_decay == 1e-2 and decay.critic_weight_decay_scope == "conv_weights"
+    assert decay.critic_weight_decay == 0 and decay.critic_weight_decay_scope == "conv_weights"
     # the paper's layout: an encoder of the actor's own
     cfg = pixel_cfg("network.actor_encoder=own", "network.bn_output=false")
     assert cfg.network.kind == "conv" and cfg.agent.batch_size == 16
