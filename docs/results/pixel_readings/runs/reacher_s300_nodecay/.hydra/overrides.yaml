@@ -1,0 +1,9 @@
+- env=reacher_easy
+- seed=300
+- +experiment=paper_figure_pixels_500k
+- threads=1
+- train.frames=300000
+- checkpoint.every=50000
+- checkpoint.buffer=False
+- logger.progress=False
+- agent.critic_weight_decay=0

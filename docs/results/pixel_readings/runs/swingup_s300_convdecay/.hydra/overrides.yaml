@@ -1,0 +1,8 @@
+- env=cartpole_swingup
+- seed=300
+- +experiment=paper_figure_pixels_500k
+- threads=1
+- train.frames=300000
+- checkpoint.every=50000
+- checkpoint.buffer=False
+- logger.progress=False
