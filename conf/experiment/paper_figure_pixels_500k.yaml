@@ -10,10 +10,11 @@
 # where its machine is kept. Send the SIGTERM yourself a few minutes before a session ends
 # (`pkill -TERM -f 'ddpg train'`, then wait for the processes to exit: the replay is GBs):
 # the first two runs were killed with their session and left no last.pt, only best.pt.
-# Two at a time on the 2-core AMD EPYC, one a core, the first two finished runs took 7191 and
-# 7265 s (69-70 frames/s; an earlier pair beside a session's tests ran at 54-57):
-# about 2 hours a run, 9 runs about 18 core-hours (network.actor_encoder=critic is 1.59x the
-# own encoder's frames/s, bench/pixels.py).
+# Two at a time, one a core: on the AMD EPYC the first cells ran on, 7191 and 7265 s
+# (69-70 frames/s; an earlier pair beside a session's tests ran at 54-57), about 2 hours a
+# run; on an AMD EPYC with AVX-512 (provenance.json's cpu_capability), 2770 and 2842 s
+# (176-180 frames/s), about 47 minutes. network.actor_encoder=critic is 1.59x the own
+# encoder's frames/s (bench/pixels.py).
 #   ddpg train -m +experiment=paper_figure_pixels_500k threads=1 env=<task> seed=<s>
 #   ddpg plot outputs/multirun/paper_figure_1m
 defaults:
