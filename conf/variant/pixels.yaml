@@ -20,7 +20,7 @@ agent:
   update: autograd  # the fused update is written for MLP networks
   # No L2 decay on the pixel critic (a departure from the paper's 1e-2 on Q): with Adam it
   # takes the conv kernels towards zero while the TD gradient is still small (10-60x smaller
-  # after 150 updates), and an encoder whose features are all off never comes back: on
+  # after 150 updates), and an encoder whose features were all off did not come back: on
   # cartpole_swingup seed 300 every feature was 0 from 50k frames on, on reacher_easy seed 200
   # at 500k; on its fully connected layers the decay flattened Q in the action
   # (docs/results/pixel_readings). A decay asked for (agent.critic_weight_decay=1e-2) reaches
