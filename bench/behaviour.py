@@ -45,7 +45,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from machine import cpu_capability, cpu_model  # noqa: E402
+from machine import cpu_capability, cpu_model
 
 ROOT = Path(__file__).resolve().parent.parent
 RECORD = ROOT / "bench" / "results" / "behaviour.json"
@@ -63,24 +63,14 @@ CONFIGS: dict[str, list[list[str]]] = {
         ["env=pendulum", "train.frames=2000", "eval.every=500", "checkpoint.every=1000"],
         ["resume={run}", "train.frames=4000"],
     ],
-    "pixels": [
-        ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
-        + [
-            "eval.every=1000",
-            "checkpoint.every=1000",
-            "env.pixel_obs=stack",
-            "agent.critic_weight_decay=0.01",
+    **{
+        name: [
+            ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
+            + ["eval.every=1000", "checkpoint.every=1000", f"env.pixel_obs={obs}"]
+            + ["agent.critic_weight_decay=0.01"]
         ]
-    ],
-    "pixels_repeat": [
-        ["variant=pixels", "env=cartpole_balance", "agent.warmup_frames=300", "train.frames=2000"]
-        + [
-            "eval.every=1000",
-            "checkpoint.every=1000",
-            "env.pixel_obs=repeat",
-            "agent.critic_weight_decay=0.01",
-        ]
-    ],
+        for name, obs in (("pixels", "stack"), ("pixels_repeat", "repeat"))
+    },
 }
 
 
