@@ -1,0 +1,4 @@
+- env=cartpole_balance
+- seed=202
+- +experiment=paper_figure_pixels_500k
+- threads=1
