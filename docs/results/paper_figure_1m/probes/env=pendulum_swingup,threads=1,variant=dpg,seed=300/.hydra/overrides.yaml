@@ -1,0 +1,5 @@
+- env=pendulum_swingup
+- variant=dpg
+- seed=300
+- +experiment=paper_figure_1m
+- threads=1
