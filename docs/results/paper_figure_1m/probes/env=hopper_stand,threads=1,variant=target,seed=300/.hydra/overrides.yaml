@@ -1,0 +1,5 @@
+- env=hopper_stand
+- variant=target
+- seed=300
+- +experiment=paper_figure_1m
+- threads=1
