@@ -1,0 +1,5 @@
+- env=cheetah_run
+- variant=target
+- seed=202
+- +experiment=paper_figure_1m
+- threads=1
