@@ -233,6 +233,11 @@ MUTANTS = {
         "if episode_over or signal.Signals(self.signum).name not in self.WARNINGS:",
         "if True:",
     ),
+    "a stop's checkpoint leaves the replay out (checkpoint.buffer=false)": (
+        LOOP,
+        "if not (was_saved and t.checkpoints.save_buffer):",
+        "if not was_saved:",
+    ),
     "a requeued sweep job trains its interrupted run afresh": (
         "ddpg_cli/runs.py",
         'stopped = status in ("interrupted", "crashed", "running")',

@@ -485,7 +485,9 @@ class CheckpointConfig:
     every: int = 10_000
     """Write checkpoints/last.pt every this many frames (at the next episode end) and at the end."""
     buffer: bool = True
-    """Save the replay buffer with last.pt (as .npz arrays) so a resume continues exactly."""
+    """Save the replay buffer with every last.pt (as .npz arrays) so a resume continues exactly;
+    false: only with the last.pt a stop signal writes (SIGINT, SIGTERM, SIGUSR1/2), so a stopped
+    or requeued run still continues exactly, and a resume from any other (a kill) starts empty."""
 
     def __post_init__(self) -> None:
         check_range("checkpoint.every", self.every, low=0, low_open=True)

@@ -10,7 +10,8 @@ on the way back:
     evaluator                 best_eval, last_eval, eval_env_rng
 
 The replay buffer goes in a file of its own, buffer-<frame>.npz, written first and named in
-last.pt with its checksum (checkpoint.buffer=false: none). best.pt holds the header and
+last.pt with its checksum (checkpoint.buffer=false: only in the last.pt a stop signal
+writes, so that a stopped run still continues exactly). best.pt holds the header and
 AGENT_KEYS only: what `ddpg eval` reads.
 """
 
@@ -68,15 +69,17 @@ class Checkpoints:
         state = self.state()
         checkpoint.save(self.path / name, {**self.header, **{k: state[k] for k in AGENT_KEYS}})
 
-    def save_last(self, frame: int, mid_episode: bool) -> None:
-        """last.pt: everything a continuation needs, the replay buffer in its own .npz.
+    def save_last(self, frame: int, mid_episode: bool, stopping: bool = False) -> None:
+        """last.pt: everything a continuation needs, the replay buffer in its own .npz
+        (with checkpoint.buffer=false only when `stopping`: the checkpoint a stop signal
+        asks for is the one a resume or a requeue continues from).
 
         The buffer file is named by frame and written first; last.pt names it and its
         checksum; older buffer files go only once the new last.pt is in place.
         """
         self.guard(frame)
         extra: dict = {}
-        if self.save_buffer:
+        if self.save_buffer or stopping:
             name = f"buffer-{frame}.npz"
             sha = checkpoint.save_arrays(self.path / name, self.buffer.state_arrays())
             extra = {"buffer_file": name, "buffer_sha256": sha}
@@ -110,7 +113,8 @@ class Checkpoints:
         note = (
             ""
             if "buffer_file" in data
-            else "; no replay buffer was saved (checkpoint.buffer=false): it starts empty"
+            else "; last.pt has no replay buffer (checkpoint.buffer=false keeps it only in the one a stop"
+            " signal writes): it starts empty"
         )
         partial = checkpoint.remove_partial_writes(self.path)
         if partial:

@@ -317,8 +317,8 @@ class Trainer:
         if self.bar is not None:
             self.bar.update(self.bar_task, eval_return=f"{value:.1f}")
 
-    def save_last(self, mid_episode: bool) -> None:
-        self.checkpoints.save_last(self.frame, mid_episode)
+    def save_last(self, mid_episode: bool, stopping: bool = False) -> None:
+        self.checkpoints.save_last(self.frame, mid_episode, stopping)
 
     def show_progress(self, frames: int, final: bool) -> None:
         if self.bar is not None and (self.frame % 256 < frames or final):
@@ -407,10 +407,10 @@ def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
                 saved[k] = True
         # asked after this step's work: a signal that came during it stops here, at this step
         stopping = stop.due(all(done for _, done, _ in steps))
-        if stopping:
+        if stopping:  # this step's checkpoint, with the replay (checkpoint.buffer=false too)
             for t, (_, done, _), was_saved in zip(members, steps, saved, strict=True):
-                if not was_saved:
-                    t.save_last(mid_episode=not done)
+                if not (was_saved and t.checkpoints.save_buffer):
+                    t.save_last(mid_episode=not done, stopping=True)
         stepped.show_progress(steps[0][2], final)
         if stopping:
             break

@@ -113,10 +113,10 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
     killed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
     save_last = killed.checkpoints.save_last
 
-    def until_300(frame, mid_episode):
+    def until_300(frame, mid_episode, stopping=False):
         if frame >= 300:  # the final one, at 400
             raise KeyboardInterrupt  # killed, before this checkpoint was written
-        save_last(frame, mid_episode)
+        save_last(frame, mid_episode, stopping)
 
     killed.checkpoints.save_last = until_300  # type: ignore[method-assign]
     with pytest.raises(KeyboardInterrupt):
@@ -184,17 +184,22 @@ def test_a_pixel_replay_saved_mid_episode_keeps_episodes_apart_when_resumed():
             assert resumed.reward[slot] == np.float32(reward)
 
 
-def test_a_warning_mid_episode_stops_at_its_end_and_the_resumed_run_is_the_uninterrupted_one(tmp_path):
+@pytest.mark.parametrize("keep_buffer", ["true", "false"])
+def test_a_warning_mid_episode_stops_at_its_end_and_the_resumed_run_is_the_uninterrupted_one(
+    tmp_path, keep_buffer
+):
     """SLURM's warning (a pre-emption, a time limit ahead) comes mid-episode, at frame 250 of
     Pendulum's 200-frame episodes: the run stops at 400, the episode's end, not at once; resumed
-    to 600 it is the run that never stopped, metrics and state. SIGTERM stops at once."""
+    to 600 it is the run that never stopped, metrics, state and replay. So too with
+    checkpoint.buffer=false (the figure experiments'), where the periodic checkpoint at 400
+    has no replay and the stop writes one with it. SIGTERM stops at once."""
     import os
     import signal
 
     for d in ("whole", "warned", "term"):
         (tmp_path / d).mkdir()
     name = "SIGUSR2"  # submitit's (SIGUSR1 through the CLI: tests/test_requeue.py)
-    run = [*RUN, "buffer=uniform", "train.frames=600", "eval.every=200"]
+    run = [*RUN, "buffer=uniform", "train.frames=600", "eval.every=200", f"checkpoint.buffer={keep_buffer}"]
     whole = Trainer(compose(run), tmp_path / "whole")
     whole.run()
 
@@ -213,6 +218,8 @@ def test_a_warning_mid_episode_stops_at_its_end_and_the_resumed_run_is_the_unint
     signalled_at(warned, 250, getattr(signal, name))
     warned.run()
     assert (warned.frame, warned.interrupted) == (400, name)
+    last = torch.load(tmp_path / "warned" / "checkpoints" / "last.pt", weights_only=True)
+    assert last["step"] == 400 and "buffer_file" in last
     resumed = Trainer(compose(run), tmp_path / "warned")
     resumed.run(resume=True)
     assert curve(tmp_path / "warned") == curve(tmp_path / "whole")
@@ -220,6 +227,9 @@ def test_a_warning_mid_episode_stops_at_its_end_and_the_resumed_run_is_the_unint
     for s in state:
         s.pop("wall_time")
     assert_same(*state)
+    assert_same(whole.collector.buffer.state_arrays(), resumed.collector.buffer.state_arrays(), "buffer")
+    final = torch.load(tmp_path / "warned" / "checkpoints" / "last.pt", weights_only=True)
+    assert ("buffer_file" in final) == (keep_buffer == "true")  # the end's, no stop: as configured
 
     term = Trainer(compose(run), tmp_path / "term")
     signalled_at(term, 250, signal.SIGTERM)
