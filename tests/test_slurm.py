@@ -30,6 +30,8 @@ LAUNCHER = ["hydra/launcher=slurm", "hydra.launcher.mem_gb=1", "hydra.launcher.t
 # (about 40 s on an idle core of the AMD EPYC), bit-exact on resume
 FRAMES = 20000
 RUN = [*SMALL, f"train.frames={FRAMES}", "seed=3"]
+# seconds a requeued job stays pending before the test starts it (see until_done)
+REQUEUE_SETTLE_S = 3.0
 
 
 @pytest.fixture(scope="module")
@@ -153,18 +155,41 @@ def training(sweep: Path) -> Path:
 
 
 def until_done(proc: subprocess.Popen, slurm: dict, sweep: Path, timeout: float = 600) -> None:
-    """Wait for the sweep to end, starting each requeued job as soon as SLURM has it pending
+    """Wait for the sweep to end, starting each requeued job soon after SLURM has it pending
     again (SLURM holds a requeued job about two minutes, its BeginTime; a cluster would
-    start it then: the test only shortens the wait)."""
+    start it then: the test only shortens the wait). Not at once: slurmd refuses a job
+    credential issued in the second it revoked the job's last one ("Job N already killed, do
+    not launch batch job"), and SLURM then ends the job as non-startable without a result,
+    which submitit cannot see here (no accounting, no sacct): the sweep would wait forever."""
     deadline = time.time() + timeout
+    pending_since: dict[tuple[str, str], float] = {}
     while proc.poll() is None and time.time() < deadline:
         for job in job_ids(sweep):
-            if job_field(slurm, job, "JobState") == "PENDING" and job_field(slurm, job, "Restarts") != "0":
-                slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now")
+            restarts, state = job_field(slurm, job, "Restarts"), job_field(slurm, job, "JobState")
+            # (a job that failed in Python wrote its result; one requeued and then ended by SLURM did not)
+            if restarts != "0" and state in ("FAILED", "NODE_FAIL", "BOOT_FAIL") and proc.poll() is None:
+                proc.kill()
+                pytest.fail(f"SLURM ended job {job} as {state}\n{what_slurm_says(slurm, sweep)}")
+            if state == "PENDING" and restarts != "0":
+                since = pending_since.setdefault((job, restarts), time.time())
+                if time.time() - since >= REQUEUE_SETTLE_S:
+                    slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now")
         time.sleep(0.5)
     if proc.poll() is None:
         proc.kill()
-        pytest.fail(f"the sweep did not end in {timeout:.0f} s")
+        pytest.fail(f"the sweep did not end in {timeout:.0f} s\n{what_slurm_says(slurm, sweep)}")
+
+
+def what_slurm_says(slurm: dict, sweep: Path) -> str:
+    """The sweep's jobs as scontrol shows them and the end of slurmd's log: why a job hangs."""
+    env = {**os.environ, **slurm}
+    jobs = [
+        subprocess.run(["scontrol", "show", "job", j], env=env, capture_output=True, text=True, timeout=60)
+        for j in job_ids(sweep)
+    ]
+    log = Path(slurm["SLURM_CONF"]).with_name("slurmd.log")
+    tail = log.read_text(errors="replace").splitlines()[-30:] if log.is_file() else ["(no slurmd.log)"]
+    return "".join(p.stdout + p.stderr for p in jobs) + "slurmd.log:\n" + "\n".join(tail)
 
 
 @pytest.mark.parametrize("how", ["scancel_usr1", "time_limit"])
