@@ -26,10 +26,21 @@ pytestmark = [pytest.mark.thorough, pytest.mark.xdist_group("slurm")]
 
 # one CPU and 1 GB a job: the node has 2 CPUs, so two jobs run at a time
 LAUNCHER = ["hydra/launcher=slurm", "hydra.launcher.mem_gb=1", "hydra.launcher.timeout_min=10"]
-# a run long enough to be stopped half way and to outlast a 1-minute time limit's warning
-# (about 40 s on an idle core of the AMD EPYC), bit-exact on resume
+# a run long enough to be stopped by hand after 1000 frames (15-25 s under SLURM on an idle
+# core of the AMD EPYC), bit-exact on resume
 FRAMES = 20000
 RUN = [*SMALL, f"train.frames={FRAMES}", "seed=3"]
+# SLURM sends a time limit's warning at its first time-limit check (every 30 s) that falls
+# within 30 s of the warning's time: with a 2-minute limit and signal_delay_s=90, 0-30 s after
+# the job starts. The time-limited run must outlast that on a fast machine: 80k frames (about
+# 60 s on an idle core of the AMD EPYC; 20k frames ended before the warning in 2 of 6 tries)
+FRAMES_LIMITED = 80000
+RUN_LIMITED = [
+    *(a for a in SMALL if not a.startswith("checkpoint.every=")),
+    "checkpoint.every=4000",
+    f"train.frames={FRAMES_LIMITED}",
+    "seed=3",
+]
 # seconds a requeued job stays pending before the test starts it (see until_done)
 REQUEUE_SETTLE_S = 3.0
 
@@ -93,13 +104,22 @@ def job_field(slurm: dict, job: str, key: str) -> str:
     return found.group(1) if found else ""
 
 
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory) -> list[tuple]:
+def trained_in_one_go(tmp_path_factory, run: list[str]) -> list[tuple]:
     """RUN's curve trained in one go, outside SLURM: what a pre-empted job must end with."""
     root = tmp_path_factory.mktemp("uninterrupted")
-    proc = run_ddpg(["train", *RUN, "threads=1", f"hydra.run.dir={root / 'run'}"], root, timeout=600)
+    proc = run_ddpg(["train", *run, "threads=1", f"hydra.run.dir={root / 'run'}"], root, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return curve(root / "run")
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory) -> list[tuple]:
+    return trained_in_one_go(tmp_path_factory, RUN)
+
+
+@pytest.fixture(scope="module")
+def uninterrupted_limited(tmp_path_factory) -> list[tuple]:
+    return trained_in_one_go(tmp_path_factory, RUN_LIMITED)
 
 
 def test_a_sweep_through_sbatch_writes_local_run_dirs_and_names_its_failed_job(slurm, tmp_path):
@@ -154,26 +174,39 @@ def training(sweep: Path) -> Path:
     return run_dir
 
 
-def until_done(proc: subprocess.Popen, slurm: dict, sweep: Path, timeout: float = 600) -> None:
+def until_done(
+    proc: subprocess.Popen, slurm: dict, sweep: Path, timeout: float = 600, lift_limit: bool = False
+) -> None:
     """Wait for the sweep to end, starting each requeued job soon after SLURM has it pending
     again (SLURM holds a requeued job about two minutes, its BeginTime; a cluster would
     start it then: the test only shortens the wait). Not at once: slurmd refuses a job
     credential issued in the second it revoked the job's last one ("Job N already killed, do
     not launch batch job"), and SLURM then ends the job as non-startable without a result,
-    which submitit cannot see here (no accounting, no sacct): the sweep would wait forever."""
+    which submitit cannot see here (no accounting, no sacct): the sweep would wait forever.
+
+    lift_limit: once the run has checkpointed at a warning, give the requeued job 10 minutes,
+    so that it runs to its end (one warning, checkpoint and continuation is the point, and
+    each further 2-minute job would spend most of its time starting)."""
     deadline = time.time() + timeout
     pending_since: dict[tuple[str, str], float] = {}
+    failed_since: dict[str, float] = {}
     while proc.poll() is None and time.time() < deadline:
         for job in job_ids(sweep):
             restarts, state = job_field(slurm, job, "Restarts"), job_field(slurm, job, "JobState")
-            # (a job that failed in Python wrote its result; one requeued and then ended by SLURM did not)
-            if restarts != "0" and state in ("FAILED", "NODE_FAIL", "BOOT_FAIL") and proc.poll() is None:
-                proc.kill()
-                pytest.fail(f"SLURM ended job {job} as {state}\n{what_slurm_says(slurm, sweep)}")
+            # a requeued job SLURM ended without a result: the sweep would wait the whole timeout
+            # (a time limit's next warning can fail a job as it exits, after its result: the
+            # sweep then ends within seconds)
+            if restarts != "0" and state in ("FAILED", "NODE_FAIL", "BOOT_FAIL"):
+                if time.time() - failed_since.setdefault(job, time.time()) > 60 and proc.poll() is None:
+                    proc.kill()
+                    pytest.fail(f"SLURM ended job {job} as {state}\n{what_slurm_says(slurm, sweep)}")
             if state == "PENDING" and restarts != "0":
                 since = pending_since.setdefault((job, restarts), time.time())
                 if time.time() - since >= REQUEUE_SETTLE_S:
-                    slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now")
+                    runs = [status(p.parent) for p in sweep.glob("*/status.json")]
+                    checkpointed = any(r.get("status") == "interrupted" for r in runs)
+                    more = ["TimeLimit=10"] if lift_limit and checkpointed else []
+                    slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now", *more)
         time.sleep(0.5)
     if proc.poll() is None:
         proc.kill()
@@ -193,28 +226,23 @@ def what_slurm_says(slurm: dict, sweep: Path) -> str:
 
 
 @pytest.mark.parametrize("how", ["scancel_usr1", "time_limit"])
-def test_a_preempted_job_checkpoints_is_requeued_and_continues_its_run(slurm, tmp_path, uninterrupted, how):
+def test_a_preempted_job_checkpoints_is_requeued_and_continues_its_run(slurm, tmp_path, request, how):
     """scancel --signal=USR1 (a pre-emption), or a time limit of 2 minutes (SLURM sends
-    submitit's USR2 signal_delay_s before it, again to each requeued job): the job finishes
-    its episode, checkpoints, is requeued, and the requeued job continues its own run
-    directory from last.pt, the replay buffer included: its metrics are the uninterrupted
-    run's, frame for frame."""
+    submitit's USR2 signal_delay_s before it): the job finishes its episode, checkpoints, is
+    requeued, and the requeued job continues its own run directory from last.pt, the replay
+    buffer included: its metrics are the uninterrupted run's, frame for frame."""
     sweep = tmp_path / "sweep"
-    # SLURM sends the warning up to a minute early: with 2 minutes and 90 s, 30-60 s in
-    # (under load a run can take more than the preset's 3 requeues: 3 were used beside 3 other runs)
+    limited = how == "time_limit"
+    run, frames = (RUN_LIMITED, FRAMES_LIMITED) if limited else (RUN, FRAMES)
+    uninterrupted = request.getfixturevalue("uninterrupted_limited" if limited else "uninterrupted")
+    # (a warning that comes before ddpg has started is submitit's alone: that job is requeued
+    # without a checkpoint and warned again, so it may take more than the preset's 3 requeues)
     limit = [
         "hydra.launcher.timeout_min=2",
         "hydra.launcher.signal_delay_s=90",
         "hydra.launcher.max_num_timeout=8",
     ]
-    args = [
-        "train",
-        "-m",
-        *LAUNCHER,
-        *(limit if how == "time_limit" else []),
-        *RUN,
-        f"hydra.sweep.dir={sweep}",
-    ]
+    args = ["train", "-m", *LAUNCHER, *(limit if limited else []), *run, f"hydra.sweep.dir={sweep}"]
     proc, out = sweep_in_background(args, tmp_path, slurm)
     if how == "scancel_usr1":
         run_dir = training(sweep)
@@ -223,21 +251,22 @@ def test_a_preempted_job_checkpoints_is_requeued_and_continues_its_run(slurm, tm
         assert wait_for(lambda: status(run_dir).get("status") == "interrupted", 120, every=0.1)
         stopped = status(run_dir)
         assert stopped["signal"] == "SIGUSR1" and 1000 <= stopped["frames"] < FRAMES, stopped
-    until_done(proc, slurm, sweep)
+    until_done(proc, slurm, sweep, lift_limit=limited)
     assert proc.returncode == 0, out.read_text()[-3000:]
     run_dir = the_job(sweep)
     (job,) = job_ids(sweep)
-    assert status(run_dir)["status"] == "done" and status(run_dir)["frames"] == FRAMES
+    assert status(run_dir)["status"] == "done" and status(run_dir)["frames"] == frames
     assert curve(run_dir) == uninterrupted
     log = (sweep / ".submitit" / job / f"{job}_0_log.err").read_text()  # ddpg writes to stderr
     continued = re.findall(r"an earlier job stopped at frame ([\d,]+) \(interrupted\); continuing it", log)
     assert continued, log[-3000:]
     if how == "scancel_usr1":
         assert continued == [f"{stopped['frames']:,}"]
+    else:
+        assert "stopped by SIGUSR2" in log, log[-3000:]  # SLURM's warning, not the end of the run
     restarts = int(job_field(slurm, job, "Restarts"))
     assert restarts >= len(continued)
-    if how == "scancel_usr1":  # (a time limit's next warning can reach the job as it exits)
-        assert wait_for(lambda: job_field(slurm, job, "JobState") == "COMPLETED", 60, every=0.5)
+    assert wait_for(lambda: job_field(slurm, job, "JobState") == "COMPLETED", 60, every=0.5)
     print(f"{how}: requeued {restarts} time(s), continued at frames {continued}")
 
 
