@@ -206,7 +206,13 @@ def until_done(
                     runs = [status(p.parent) for p in sweep.glob("*/status.json")]
                     checkpointed = any(r.get("status") == "interrupted" for r in runs)
                     more = ["TimeLimit=10"] if lift_limit and checkpointed else []
-                    slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now", *more)
+                    # (SLURM may start it between the look and the update: "no longer pending")
+                    subprocess.run(
+                        ["scontrol", "update", f"jobid={job}", "StartTime=now", *more],
+                        env={**os.environ, **slurm},
+                        capture_output=True,
+                        timeout=60,
+                    )
         time.sleep(0.5)
     if proc.poll() is None:
         proc.kill()
