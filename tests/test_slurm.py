@@ -65,10 +65,12 @@ def slurm(tmp_path_factory) -> dict:
         subprocess.run([str(SCRIPT), "down"], env=env, capture_output=True, timeout=120)
 
 
-def slurm_cmd(slurm: dict, *args: str) -> str:
-    return subprocess.run(
-        list(args), env={**os.environ, **slurm}, capture_output=True, text=True, timeout=60, check=True
-    ).stdout
+def slurm_cmd(slurm: dict, *args: str, check: bool = True) -> str:
+    """A SLURM client command's output; with check=False its errors too, and no exception."""
+    proc = subprocess.run(
+        list(args), env={**os.environ, **slurm}, capture_output=True, text=True, timeout=60, check=check
+    )
+    return proc.stdout + ("" if check else proc.stderr)
 
 
 def the_job(sweep: Path) -> Path:
@@ -193,26 +195,23 @@ def until_done(
     while proc.poll() is None and time.time() < deadline:
         for job in job_ids(sweep):
             restarts, state = job_field(slurm, job, "Restarts"), job_field(slurm, job, "JobState")
+            if restarts == "0":
+                continue
             # a requeued job SLURM ended without a result: the sweep would wait the whole timeout
             # (a time limit's next warning can fail a job as it exits, after its result: the
             # sweep then ends within seconds)
-            if restarts != "0" and state in ("FAILED", "NODE_FAIL", "BOOT_FAIL"):
+            if state in ("FAILED", "NODE_FAIL", "BOOT_FAIL"):
                 if time.time() - failed_since.setdefault(job, time.time()) > 60 and proc.poll() is None:
                     proc.kill()
                     pytest.fail(f"SLURM ended job {job} as {state}\n{what_slurm_says(slurm, sweep)}")
-            if state == "PENDING" and restarts != "0":
-                since = pending_since.setdefault((job, restarts), time.time())
-                if time.time() - since >= REQUEUE_SETTLE_S:
-                    runs = [status(p.parent) for p in sweep.glob("*/status.json")]
-                    checkpointed = any(r.get("status") == "interrupted" for r in runs)
-                    more = ["TimeLimit=10"] if lift_limit and checkpointed else []
-                    # (SLURM may start it between the look and the update: "no longer pending")
-                    subprocess.run(
-                        ["scontrol", "update", f"jobid={job}", "StartTime=now", *more],
-                        env={**os.environ, **slurm},
-                        capture_output=True,
-                        timeout=60,
-                    )
+            if state != "PENDING":
+                continue
+            if time.time() - pending_since.setdefault((job, restarts), time.time()) >= REQUEUE_SETTLE_S:
+                runs = [status(p.parent) for p in sweep.glob("*/status.json")]
+                checkpointed = any(r.get("status") == "interrupted" for r in runs)
+                more = ["TimeLimit=10"] if lift_limit and checkpointed else []
+                # (SLURM may start it between the look and the update: "no longer pending")
+                slurm_cmd(slurm, "scontrol", "update", f"jobid={job}", "StartTime=now", *more, check=False)
         time.sleep(0.5)
     if proc.poll() is None:
         proc.kill()
@@ -221,14 +220,10 @@ def until_done(
 
 def what_slurm_says(slurm: dict, sweep: Path) -> str:
     """The sweep's jobs as scontrol shows them and the end of slurmd's log: why a job hangs."""
-    env = {**os.environ, **slurm}
-    jobs = [
-        subprocess.run(["scontrol", "show", "job", j], env=env, capture_output=True, text=True, timeout=60)
-        for j in job_ids(sweep)
-    ]
+    jobs = "".join(slurm_cmd(slurm, "scontrol", "show", "job", j, check=False) for j in job_ids(sweep))
     log = Path(slurm["SLURM_CONF"]).with_name("slurmd.log")
     tail = log.read_text(errors="replace").splitlines()[-30:] if log.is_file() else ["(no slurmd.log)"]
-    return "".join(p.stdout + p.stderr for p in jobs) + "slurmd.log:\n" + "\n".join(tail)
+    return jobs + "slurmd.log:\n" + "\n".join(tail)
 
 
 @pytest.mark.parametrize("how", ["scancel_usr1", "time_limit"])
