@@ -473,9 +473,14 @@ class EvalConfig:
     TensorBoard and W&B when they are on)."""
     video_size: int = 256
     """Video frames are video_size x video_size."""
+    q_stride: int = 5
+    """Every this many agent steps of each eval episode, the critic's Q(s, a) beside the observed
+    discounted return goes to q.csv.gz (the paper's Fig. 3; `ddpg plot` draws it); 0: off.
+    Reads only: a run records the same curve with it as without."""
 
     def __post_init__(self) -> None:
         check_range("eval.every", self.every, low=0, low_open=True)
+        check_range("eval.q_stride", self.q_stride, low=0)
         check_range("eval.episodes", self.episodes, low=0, low_open=True)
         check_range("eval.video_size", self.video_size, low=16)
 

@@ -11,22 +11,45 @@ on the way back:
 
 The replay buffer goes in a file of its own, buffer-<frame>.npz, written first and named in
 last.pt with its checksum (checkpoint.buffer=false: only in the last.pt a stop signal
-writes, so that a stopped run still continues exactly). best.pt holds the header and
+writes, so that a stopped run still continues exactly). Every last.pt says how many
+transitions the replay held (`replay_size`), written or not: a resume that restores fewer
+(none, or a shorter file) is a different experiment, and says so (`ReplayRestored`) in the
+run's provenance.json, where `ddpg plot` finds it. best.pt holds the header and
 AGENT_KEYS only: what `ddpg eval` reads.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
 from ddpg_cli import checkpoint
 from ddpg_cli.errors import Diverged, UserError
 from ddpg_cli.metrics import console
+from ddpg_cli.q_estimates import truncate as truncate_q_estimates
 from ddpg_cli.runs import truncate_metrics
 
 AGENT_KEYS = ("step", "episode", "best_eval", "last_eval", "agent")
 """What best.pt keeps of the run's state beside the header."""
+
+
+@dataclass(frozen=True)
+class ReplayRestored:
+    """What a resume restored of the replay: `restored` transitions, of the `had` the run held
+    at its checkpoint (None: a last.pt from before replay_size was written, without a buffer)."""
+
+    restored: int
+    had: int | None
+
+    @property
+    def lost(self) -> bool:
+        """Whether the continued run learns from less than the run had: not the same run."""
+        return self.restored < self.had if self.had is not None else self.restored == 0
+
+    def record(self) -> dict:
+        """Its fields in provenance.json."""
+        return {"replay_restored": self.restored, "replay_had": self.had, "replay_lost": self.lost}
 
 
 class Stateful(Protocol):
@@ -84,6 +107,7 @@ class Checkpoints:
             sha = checkpoint.save_arrays(self.path / name, self.buffer.state_arrays())
             extra = {"buffer_file": name, "buffer_sha256": sha}
         payload = {**self.header, **self.state(), **extra, "mid_episode": mid_episode}
+        payload["replay_size"] = len(self.buffer)
         checkpoint.save(self.path / "last.pt", payload)
         for old in self.path.glob("buffer-*.npz"):
             if old.name != extra.get("buffer_file"):
@@ -104,18 +128,29 @@ class Checkpoints:
             self.buffer.load_state_arrays(arrays)
         return data
 
-    def resume(self, device, run_dir: Path) -> int:
-        """Restore, then cut metrics.csv back to the checkpoint's frame and clear partial
-        writes (under the run's lock); says what it did. Returns the frames redone."""
+    def resume(self, device, run_dir: Path) -> ReplayRestored:
+        """Restore, then cut metrics.csv and q.csv.gz back to the checkpoint's frame and clear
+        partial writes (under the run's lock); says what it did. Returns what it restored of
+        the replay."""
         data = self.restore(device)
         frame = int(data["step"])
         redone = truncate_metrics(run_dir / "metrics.csv", frame)
+        truncate_q_estimates(run_dir, frame)
+        had = data.get("replay_size")
+        restored = len(self.buffer) if "buffer_file" in data else 0
+        replay = ReplayRestored(restored, None if had is None else int(had))
         note = (
             ""
             if "buffer_file" in data
             else "; last.pt has no replay buffer (checkpoint.buffer=false keeps it only in the one a stop"
             " signal writes): it starts empty"
         )
+        if replay.lost:
+            had_text = "an unknown number" if replay.had is None else f"{replay.had:,}"
+            note += (
+                f"; the replay restored {replay.restored:,} of {had_text} transitions: the continued run"
+                " is not the one its command gives (provenance.json says so; ddpg plot leaves it out)"
+            )
         partial = checkpoint.remove_partial_writes(self.path)
         if partial:
             note += f"; removed {partial} partial checkpoint file(s) an interrupted write left"
@@ -123,4 +158,4 @@ class Checkpoints:
             f"resumed {run_dir} at frame {frame:,} from last.pt; "
             f"{redone:,} frames logged after it are redone{note}"
         )
-        return redone
+        return replay

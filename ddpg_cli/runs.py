@@ -394,18 +394,25 @@ def provenance() -> dict:
     }
 
 
-def record_provenance(run_dir: Path, frame: int) -> None:
+def record_provenance(run_dir: Path, frame: int, replay: dict | None = None) -> None:
     """provenance.json: one entry for each time the run was (re)started, from `frame` on, with
-    `provenance()`; a resume on another commit or machine adds its own."""
+    `provenance()` (and, for a resume, what it restored of the replay: run_state.ReplayRestored);
+    a resume on another commit or machine adds its own."""
     import datetime
 
     path = Path(run_dir) / "provenance.json"
     entries = json.loads(path.read_text()) if path.is_file() else []
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     entries = [e for e in entries if e.get("from_frame", 0) < frame]  # a resume redoes what followed
-    entries.append({"from_frame": int(frame), "started": started, **provenance()})
+    entries.append({"from_frame": int(frame), "started": started, **provenance(), **(replay or {})})
     text = json.dumps(entries, indent=1) + "\n"
     replace_file(path, lambda f: f.write(text))
+
+
+def replay_lost_at(run_dir: Path) -> list[int]:
+    """The frames at which a resume of this run restored less replay than it had (its
+    provenance.json's `replay_lost`): where the run stopped being the one its command gives."""
+    return [int(e.get("from_frame", 0)) for e in read_provenance(run_dir) if e.get("replay_lost")]
 
 
 def read_provenance(run_dir: Path) -> list[dict]:

@@ -265,10 +265,11 @@ class Trainer:
 
     def start(self, resume: bool, stop: StopRequest) -> None:
         """What comes before the first step: the checkpoint (resume), the metrics sinks."""
+        replay = None
         if resume:
-            self.checkpoints.resume(self.device, self.run_dir)
+            replay = self.checkpoints.resume(self.device, self.run_dir).record()
             self.resumed_from = self.frame
-        record_provenance(self.run_dir, self.frame)
+        record_provenance(self.run_dir, self.frame, replay)
         config = to_dict(self.cfg)
         self.metrics = Metrics(
             self.run_dir, self.cfg.logger, purge_step=self.frame + 1 if resume else None, config=config

@@ -12,6 +12,8 @@ import pytest
 import torch
 
 from ddpg_cli.agent.replay import FrameReplayBuffer
+from ddpg_cli.q_estimates import read_rows
+from ddpg_cli.runs import replay_lost_at
 from ddpg_cli.train import Trainer
 from tests.conftest import REPO, compose, curve
 
@@ -38,7 +40,7 @@ PIECES = {
 """Every piece of a run's state and its keys in last.pt: a piece or key added without being
 listed here fails test_every_piece_of_state_is_listed_saved_and_restored."""
 HEADER = {"config", "obs_shape", "obs_dtype", "act_dim", "versions"}
-FILE = {"format", "version", "checksum", "mid_episode", "buffer_file", "buffer_sha256"}
+FILE = {"format", "version", "checksum", "mid_episode", "buffer_file", "buffer_sha256", "replay_size"}
 
 
 def assert_same(a, b, path="state") -> None:
@@ -127,6 +129,8 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
 
     assert curve(tmp_path / "cut") == curve(tmp_path / "whole")
     assert len(curve(tmp_path / "whole")) == 6  # 2 episodes, 4 evals
+    # the critic's estimates of the evaluations after 200 were redone, not written twice
+    assert read_rows(tmp_path / "cut") == read_rows(tmp_path / "whole") != []
     state = [t.checkpoints.state() for t in (whole, resumed)]
     for s in state:
         s.pop("wall_time")
@@ -135,11 +139,44 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
     # each (re)start records what it ran on: this checkout's commit, the CPU, the versions
     entries = json.loads((tmp_path / "cut" / "provenance.json").read_text())
     assert [e["from_frame"] for e in entries] == [0, 200]
+    had = len(whole.collector.buffer) - 200  # pendulum's 200-frame episodes: 200 at the cut
+    assert entries[1]["replay_restored"] == entries[1]["replay_had"] == had + 200 - 200 == 200
+    assert entries[1]["replay_lost"] is False
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True)
     commit = head.stdout.strip() if (REPO / ".git").exists() and head.returncode == 0 else None
     assert {e["commit"] for e in entries} == {commit}
     assert all(e["cpu"] and e["versions"]["torch"] == torch.__version__ for e in entries)
     assert {e["cpu_capability"] for e in entries} == {torch.backends.cpu.get_cpu_capability()}
+
+
+@pytest.mark.parametrize("save_buffer", [True, False])
+def test_a_resume_that_restores_less_replay_than_the_run_had_is_written_into_its_provenance(
+    tmp_path, save_buffer
+):
+    """Killed after its periodic checkpoint at 200 and resumed: with checkpoint.buffer=false
+    that last.pt has no replay, so the continued run learns from an empty one; provenance.json
+    says so (replay_lost, what it restored of what it had), and replay_lost_at finds it; with
+    the buffer kept, it restores all 200 transitions and is not flagged."""
+    run = [*RUN, "buffer=uniform", "buffer.n_step=1", "train.frames=400"]
+    run.append(f"checkpoint.buffer={str(save_buffer).lower()}")
+    killed = Trainer(compose(run), tmp_path)
+    save_last = killed.checkpoints.save_last
+
+    def until_300(frame, mid_episode, stopping=False):
+        if frame >= 300:
+            raise KeyboardInterrupt
+        save_last(frame, mid_episode, stopping)
+
+    killed.checkpoints.save_last = until_300  # type: ignore[method-assign]
+    with pytest.raises(KeyboardInterrupt):
+        killed.run()
+    assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)["replay_size"] == 200
+    Trainer(compose(run), tmp_path).run(resume=True)
+    entry = json.loads((tmp_path / "provenance.json").read_text())[-1]
+    assert entry["from_frame"] == 200 and entry["replay_had"] == 200
+    assert entry["replay_restored"] == (200 if save_buffer else 0)
+    assert entry["replay_lost"] is (not save_buffer)
+    assert replay_lost_at(tmp_path) == ([] if save_buffer else [200])
 
 
 def pixel_episode(env, rng, steps: int):
