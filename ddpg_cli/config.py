@@ -612,6 +612,9 @@ class PlotCommandConfig:
     null: the paper's pairs among the groups present (target_bn:dpg_bn, target:dpg, ...)."""
     title: str | None = None
     """The figure's title, before the grouping keys; null: the name of DIR."""
+    keep_replay_lost: bool = False
+    """Keep runs whose resume restored less replay than they had (provenance.json's
+    replay_lost: not the run their command gives); false: named, and left out of everything."""
 
 
 @dataclass

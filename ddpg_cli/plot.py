@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 from rich.table import Table
 
-from ddpg_cli import table1
+from ddpg_cli import fig3, table1
 from ddpg_cli.metrics import console, print_table
-from ddpg_cli.runs import Run, find_runs
+from ddpg_cli.runs import Run, find_runs, replay_lost_at
 from ddpg_cli.runtime import check_choice
 from ddpg_cli.scores import normaliser, random_returns
 from ddpg_cli.stats import MIN_RUNS
@@ -438,11 +438,34 @@ def figure_title(root: Path, keys: list[str], title: str | None = None) -> str:
     return f"{title or root.resolve().name}: grouped by {','.join(keys)}"
 
 
+def without_replay_lost(runs: list[Run], keep: bool) -> tuple[list[Run], list[str]]:
+    """The runs to plot, and a line for each whose resume restored less replay than it had
+    (provenance.json's replay_lost: not the run its command gives): left out unless `keep`."""
+    lines, kept = [], []
+    for run in runs:
+        lost = replay_lost_at(run.path)
+        if lost:
+            at = ", ".join(f"{f:,}" for f in lost)
+            lines.append(f"{run.path} (resumed at frame {at} with less replay than it had)")
+        if keep or not lost:
+            kept.append(run)
+    return kept, lines
+
+
 def plot(cfg) -> float:
     check_choice("band", cfg.band, ("std", "minmax"))
     root = Path(cfg.dir)
     keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
-    runs = find_runs(root)
+    runs, lost = without_replay_lost(find_runs(root), bool(cfg.keep_replay_lost))
+    for line in lost:
+        what = "kept (keep_replay_lost=true)" if cfg.keep_replay_lost else "left out"
+        console.print(f"[yellow]note:[/] {what}: {line}; keep_replay_lost=true keeps such runs")
+    if not runs:
+        from ddpg_cli.errors import UserError
+
+        raise UserError(
+            f"every run under {root} was resumed without its replay; keep_replay_lost=true plots them"
+        )
     out_dir = Path(cfg.out) if cfg.out else root
     out_dir.mkdir(parents=True, exist_ok=True)
     table: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
@@ -453,6 +476,9 @@ def plot(cfg) -> float:
     draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title))
     rows = score_rows(table, randoms)
     notes = provenance_notes(table)
+    if lost:
+        what = "kept" if cfg.keep_replay_lost else "left out"
+        notes += [f"{what}, resumed with less replay than it had: {line}" for line in lost]
     write_scores(rows, out_dir, notes)
     print_scores(rows)
     for note in notes:
@@ -480,5 +506,6 @@ def plot(cfg) -> float:
                 "Table 1 and the claims' verdicts (bootstrap intervals, each task left out in turn)"
             ):
                 wrote += table1.write(table, randoms, out_dir)
+    wrote += fig3.write(table, out_dir)
     console.print(f"wrote {', '.join(str(p) for p in wrote)}")
     return float(len(runs))

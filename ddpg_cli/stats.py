@@ -140,3 +140,73 @@ def draw_profiles(scores: Mapping[str, Scores], path, reps: int = REPS) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# ---- the stratified bootstrap, enumerated --------------------------------------------------
+# With n runs a task a resample of one task is a multiset of its runs: C(2n - 1, n) of them
+# (126 for n = 5), each with its multinomial probability n! / (prod c_i!) / n^n. Enumerating them
+# gives the bootstrap's exact distribution, so its percentile interval has no resampling noise.
+
+
+def resamples(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every resample of n runs from n, as (counts: (m, n) how often each run is drawn,
+    probs: (m,) their probabilities, summing to 1)."""
+    from itertools import combinations_with_replacement
+    from math import factorial
+
+    rows = []
+    for combo in combinations_with_replacement(range(n), n):
+        rows.append(np.bincount(combo, minlength=n))
+    counts = np.array(rows, dtype=np.int64).reshape(-1, n)
+    denom = factorial(n) / float(n) ** n
+    probs = np.array([denom / np.prod([factorial(int(c)) for c in row]) for row in counts])
+    return counts, probs
+
+
+def quantile(values: np.ndarray, probs: np.ndarray, q: float) -> float:
+    """The smallest value whose cumulative probability reaches q (the discrete inverse CDF)."""
+    order = np.argsort(values, kind="stable")
+    cdf = np.cumsum(probs[order])
+    k = int(np.searchsorted(cdf, q - 1e-12))
+    return float(values[order][min(k, len(order) - 1)])
+
+
+def _interval_of(values: np.ndarray, probs: np.ndarray) -> tuple[float, float]:
+    return quantile(values, probs, 0.025), quantile(values, probs, 0.975)
+
+
+def exact_iqm_ci(scores: Sequence[float]) -> tuple[float, float, float]:
+    """(IQM, low, high) of one task's runs, the 95% interval from the bootstrap's exact
+    distribution (every resample enumerated). With 3 runs or fewer a resample of one run
+    repeated has probability >= 1/27 > 2.5%, so the interval is exactly the runs' range."""
+    x = np.asarray(scores, dtype=float)
+    counts, probs = resamples(len(x))
+    values = np.array([iqm(np.repeat(x, c)[:, None]) for c in counts])
+    return (iqm(x[:, None]), *_interval_of(values, probs))
+
+
+def _improvement_counts(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One task's P(X > Y) under every pair of resamples, as integers k = 2 n_x n_y P (ties
+    count half), and the distribution of k: (values 0..2 n_x n_y, probabilities)."""
+    s = 2 * (x[:, None] > y[None, :]) + (x[:, None] == y[None, :])  # 2, 1 (tie), 0
+    cx, px = resamples(len(x))
+    cy, py = resamples(len(y))
+    k = cx @ s @ cy.T  # (mx, my): sum_ij c_i d_j s_ij
+    dist = np.zeros(2 * len(x) * len(y) + 1)
+    np.add.at(dist, k.ravel(), np.outer(px, py).ravel())
+    return np.arange(len(dist)), dist
+
+
+def exact_improvement_ci(x: Scores, y: Scores) -> tuple[float, float, float]:
+    """(P(X > Y), low, high) over tasks (the columns of x and y, runs in rows), the 95%
+    interval from the exact distribution of the stratified bootstrap rliable's
+    `improvement_ci` samples: X and Y resampled independently within each task, P averaged
+    over tasks. Per task P is an integer over 2 n_x n_y, so the average's distribution is
+    the convolution of the tasks' (no resampling noise: the same interval every time)."""
+    nx, ny, tasks = x.shape[0], y.shape[0], x.shape[1]
+    total = np.array([1.0])
+    for t in range(tasks):
+        _, dist = _improvement_counts(x[:, t], y[:, t])
+        total = np.convolve(total, dist)
+    values = np.arange(len(total)) / (2.0 * nx * ny * tasks)
+    return (probability_of_improvement(x, y), *_interval_of(values, total))

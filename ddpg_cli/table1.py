@@ -64,18 +64,24 @@ def verdict(low: float, high: float, runs: int) -> str:
     return "not shown (the interval includes 0.5)"
 
 
-def score_at(run: Run, frame: int) -> float | None:
-    """The run's eval return at `frame` (its last at or before it)."""
-    values = [v for f, v in run.evals if f <= frame]
-    return values[-1] if values else None
+READINGS = {"last": "the last evaluation", "last5": "the mean of the last five evaluations"}
+"""How a run's final score is read: every verdict is given under both."""
+
+
+def score_at(run: Run, frame: int | None = None, reading: str = "last") -> float | None:
+    """The run's final eval return at `frame` (None: its end) as `reading` reads it: its last
+    evaluation at or before it, or the mean of its last five there."""
+    values = [v for f, v in run.evals if frame is None or f <= frame]
+    if not values:
+        return None
+    return values[-1] if reading == "last" else float(np.mean(values[-5:]))
 
 
 class Scores:
     """Normalised scores of a plot's runs: table[task][group] -> runs, randoms as plot's."""
 
-    def __init__(self, table: dict[str, dict[str, list[Run]]], randoms: dict[str, float]):
-
-        self.table, self.tasks = table, sorted(table)
+    def __init__(self, table: dict[str, dict[str, list[Run]]], randoms: dict[str, float], reading="last"):
+        self.table, self.tasks, self.reading = table, sorted(table), reading
         self._norm = {}
         for task in self.tasks:
             env = next(iter(table[task].values()))[0].config.env
@@ -89,7 +95,7 @@ class Scores:
 
     def finals(self, task: str, group: str, frame: int | None = None) -> list[float]:
         runs = self.runs(task, group)
-        values = [r.final_eval if frame is None else score_at(r, frame) for r in runs]
+        values = [score_at(r, frame, self.reading) for r in runs]
         return [self.normalise(task, v) for v in values if v is not None and self._norm[task]]
 
     def best(self, task: str, group: str) -> float | None:
@@ -111,7 +117,7 @@ def table_rows(s: Scores, reps: int) -> list[dict]:
         for column, group in COLUMNS:
             scores = s.finals(task, group)
             if scores:
-                point, low, high = stats.iqm_ci(stats.complete([scores]), reps)
+                point, low, high = stats.exact_iqm_ci(scores)
                 row[column] = {
                     "iqm": point,
                     "low": low,
@@ -142,11 +148,12 @@ def robust_verdict(low: float, high: float, runs: int, left_one_out: dict[str, t
 
 
 def _improvement(s, a: str, b: str, tasks: list[str], reps: int) -> tuple[float, float, float, int]:
+    """P(A > B) over `tasks` with the exact stratified-bootstrap interval (stats)."""
     from ddpg_cli import stats
 
     x = stats.complete([s.finals(t, a) for t in tasks])
     y = stats.complete([s.finals(t, b) for t in tasks])
-    return (*stats.improvement_ci(x, y, reps), min(x.shape[0], y.shape[0]))
+    return (*stats.exact_improvement_ci(x, y), min(x.shape[0], y.shape[0]))
 
 
 def _task_row(s, a: str, b: str, task: str, reps: int, above: dict) -> dict:
@@ -158,7 +165,7 @@ def _task_row(s, a: str, b: str, task: str, reps: int, above: dict) -> dict:
     p, low, high, runs = _improvement(s, a, b, [task], reps)
     for g in (a, b):
         if (task, g) not in above:
-            above[task, g] = stats.iqm_ci(stats.complete([s.finals(task, g)]), reps)[1] > 0
+            above[task, g] = stats.exact_iqm_ci(s.finals(task, g))[1] > 0
     learnt = {g: above[task, g] for g in (a, b)}
     said = verdict(low, high, runs)
     if not any(learnt.values()):
@@ -275,31 +282,93 @@ def table_markdown(rows: list[dict]) -> list[str]:
     return lines
 
 
-def _robustness(r: dict) -> str:
-    """An over-all row's leave-one-task-out lower bounds and the tasks it holds on alone."""
-    if r["where"] != ALL:
+def _category(said: str | None) -> str:
+    """A verdict's kind: holds, reversed, not shown, too few (None: no verdict under it)."""
+    if said is None:
+        return "none"
+    for kind in ("holds", "reversed", "not shown", "too few"):
+        if said.startswith(kind):
+            return kind
+    return said
+
+
+def both_readings(last: str | None, last5: str | None) -> str:
+    """The verdict under both readings: a claim holds only where it holds under both (the
+    last evaluation, the mean of the last five); where they differ in kind, it depends on
+    the reading."""
+    if last == last5 and last is not None:
+        return last
+    shown = f"last: {last or 'no verdict'}; last five: {last5 or 'no verdict'}"
+    if _category(last) == _category(last5):
+        return f"{_category(last)} under both ({shown})"
+    return f"depends on the reading ({shown})"
+
+
+READING_KEYS = ("tasks", "left_out", "p", "low", "high", "runs", "loo_low_range", "holds_alone_on", "verdict")
+
+
+def claims_under_both(table, randoms, reps: int) -> list[dict]:
+    """claim_rows under each reading, side by side (side_by_side)."""
+    return side_by_side({r: claim_rows(Scores(table, randoms, r), reps) for r in READINGS})
+
+
+def side_by_side(by_reading: dict[str, list[dict]]) -> list[dict]:
+    """A row per claim, pair and place: its fields under each reading (`last`, `last5`) and
+    `verdict` from both (both_readings)."""
+    keyed: dict[tuple, dict] = {}
+    for reading, rows in by_reading.items():
+        for row in rows:
+            key = (row["claim"], row["a"], row["b"], row["where"])
+            out = keyed.setdefault(key, {k: row[k] for k in ("claim", "text", "a", "b", "where")})
+            out[reading] = {k: row.get(k) for k in READING_KEYS}
+    for out in keyed.values():
+        said = [out.get(r, {}).get("verdict") for r in READINGS]
+        out["verdict"] = both_readings(*said)
+    return list(keyed.values())
+
+
+def _reading_cells(r: dict | None, overall: bool) -> str:
+    """One reading's P [CI] and leave-one-task-out range (over all tasks)."""
+    if r is None:
         return "- | -"
+    cell = f"{r['p']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+    if not overall:
+        return f"{cell} | -"
     span = r["loo_low_range"]
     loo = f"[{span[0]:.2f}, {span[1]:.2f}]" if span else "- (fewer than 3 tasks)"
     alone = r["holds_alone_on"]
-    return f"{loo} | {len(alone)} of {len(r['tasks'])}" + (f" ({', '.join(alone)})" if alone else "")
+    return f"{cell} | {loo}; alone on {len(alone)} of {len(r['tasks'])}" + (
+        f" ({', '.join(alone)})" if alone else ""
+    )
 
 
 def verdict_markdown(claims: list[dict], pixels: list[dict]) -> list[str]:
     lines = [
-        "| claim | A | B | where | runs per task | P(A > B) | 95% CI | leave-one-task-out lower "
-        "bounds | holds alone on | verdict |",
+        "| claim | A | B | where | runs per task | last eval: P(A > B) [95% CI] | last eval: "
+        "leave-one-task-out lower bounds; holds alone | last five: P(A > B) [95% CI] | last five: "
+        "leave-one-task-out lower bounds; holds alone | verdict (both readings) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in claims:
+        overall = r["where"] == ALL
         where = r["where"]
-        if where == ALL:
-            where = f"{ALL} ({', '.join(r['tasks'])})"
-            if r["left_out"]:
-                where += f"; left out, neither above random: {', '.join(r['left_out'])}"
+        if overall:
+            parts = []
+            for reading in READINGS:
+                if reading in r:
+                    got = r[reading]
+                    text = ", ".join(got["tasks"])
+                    if got["left_out"]:
+                        text += f"; left out, neither above random: {', '.join(got['left_out'])}"
+                    parts.append(text)
+            where = f"{ALL} ({parts[0]})" if len(set(parts)) == 1 else f"{ALL} (last: {parts[0]}"
+            if len(set(parts)) > 1:
+                where += f"; last five: {parts[-1]})"
+        runs = next(r[k]["runs"] for k in READINGS if k in r)
+        cells = " | ".join(_reading_cells(r.get(k), overall) for k in READINGS)
         lines.append(
-            f"| ({r['claim']}) {r['text']} | {r['a']} | {r['b']} | {where} | {r['runs']} | "
-            f"{r['p']:.2f} | [{r['low']:.2f}, {r['high']:.2f}] | {_robustness(r)} | {r['verdict']} |"
+            f"| ({r['claim']}) {r['text']} | {r['a']} | {r['b']} | {where} | {runs} | {cells} | "
+            f"{r['verdict']} |"
         )
     if pixels:
         lines += [
@@ -329,19 +398,31 @@ def write(
     """table1.md, verdicts.md and table1.json in `out_dir` (`reps` bootstrap resamples per
     interval); the paths written."""
     s = Scores(table, randoms)
-    rows, claims, pixels = table_rows(s, reps), claim_rows(s, reps), pixel_rows(s, reps)
+    rows, claims, pixels = table_rows(s, reps), claims_under_both(table, randoms, reps), pixel_rows(s, reps)
+    thin = min((c["runs"] for r in rows for c in (r[k] for k, _ in COLUMNS) if c), default=0)
     note = (
         "Normalised: (R - R_random) / (R_max - R_random), R_max = 1000 for dm_control; the "
-        "paper's: random 0, planner 1. av: IQM of the runs' final evaluations, rliable's 95% "
-        "stratified bootstrap (2000 resamples); best: the highest evaluation any run reached."
+        "paper's: random 0, planner 1. av: IQM of the runs' final (last) evaluations, with the "
+        "95% percentile interval of the task's bootstrap, every resample enumerated (exact, no "
+        "resampling noise); best: the highest evaluation any run reached (at any time)."
     )
+    if thin <= 3:
+        note += (
+            " With 3 runs a task (or fewer) a resample repeating one run has probability 1/27 or "
+            "more, above 2.5%, so such an interval is exactly the runs' range [min, max]: it "
+            "cannot be wider than the seeds are."
+        )
     (out_dir / "table1.md").write_text(
         "# Table 1 form\n\n" + "\n".join(table_markdown(rows)) + f"\n\n{note}\n"
     )
     (out_dir / "verdicts.md").write_text(
         "# The paper's claims\n\nP(A > B): the probability that a run of A ends above a run of B "
-        "(final normalised score), averaged over the tasks named; 95% stratified bootstrap "
-        "interval. A claim holds when the interval lies above 0.5; fewer than 3 runs a task give "
+        "(final normalised score), averaged over the tasks named; 95% percentile interval of the "
+        "stratified bootstrap, every resample enumerated (exact: another bootstrap seed cannot "
+        "move it). Each claim under two readings of a run's final score: its last evaluation, "
+        "and the mean of its last five; the verdict is a reading's where both agree, \"depends "
+        'on the reading" where they differ in kind. A claim holds when the interval lies above '
+        "0.5; fewer than 3 runs a task give "
         'no verdict, and all tasks are those where both have 3 runs. On one task, "neither above '
         "random\": neither group's IQM interval lies above the random level, so P compares noise; "
         "such tasks stay out of the row over all tasks, which names them. Over all tasks, the "

@@ -128,6 +128,23 @@ def test_plot_writes_figure_and_table_matching_the_csvs(sweep, tmp_path):
     assert "## Probability of improvement" in (sweep / "stats.md").read_text()
     assert "no interval worth reading: cartpole-balance / target_bn (2)" in (sweep / "stats.md").read_text()
     assert (sweep / "profile.png").stat().st_size > 10_000  # rliable's performance profiles
+    # Fig. 3 from the runs' q.csv.gz: target_bn's panel, the bias and correlation per group
+    assert (sweep / "fig3.png").stat().st_size > 10_000
+    from ddpg_cli import fig3
+    from ddpg_cli.q_estimates import TAIL_MAX, compare, read_rows
+
+    estimates = {r["group"]: r for r in json.loads((sweep / "q_estimates.json").read_text())}
+    assert set(estimates) == {"target", "target_bn"}
+    dirs = [p for p in sorted(sweep.iterdir()) if "variant=target_bn" in p.name.split(",")]
+    final = []
+    for d in dirs:
+        rows = [r for r in read_rows(d) if r["tail"] <= TAIL_MAX]
+        final += [r for r in rows if r["frame"] == max(x["frame"] for x in rows)]
+    want = compare(final, TAIL_MAX)
+    got = estimates["target_bn"]["final"]
+    assert got["n"] == want["n"] > 0 and got["bias"] == pytest.approx(want["bias"])
+    assert estimates["target_bn"]["runs"] == 2 and fig3.PANEL_GROUP == "target_bn"
+    assert "| cartpole-balance | target_bn | 2 of 2 |" in (sweep / "q_estimates.md").read_text()
     # a second plot reuses the cached random returns
     mtime = (sweep / "random_returns.json").stat().st_mtime
     assert run_ddpg(["plot", str(sweep), "random_episodes=3", "band=minmax"], tmp_path).returncode == 0
@@ -246,6 +263,30 @@ def test_a_task_with_too_few_runs_leaves_the_rows_across_tasks():
     only_thin = statistics_rows({}, {"A": {"t1": [0.9], "t2": [0.1]}}, [], reps=50)
     assert [(r["tasks"], r["runs"]) for r in only_thin["overall"]] == [("t1, t2", 1)]
     assert thin_intervals(only_thin) == ["A across t1, t2 (1 per task)"]
+
+
+@pytest.mark.thorough
+def test_plot_leaves_out_a_run_resumed_without_its_replay_unless_told(sweep, tmp_path):
+    import shutil
+
+    root = tmp_path / "sweep"
+    shutil.copytree(sweep, root)
+    lost = next(p for p in sorted(root.iterdir()) if "variant=target_bn" in p.name.split(","))
+    entries = json.loads((lost / "provenance.json").read_text())
+    resumed = {"from_frame": 200, "replay_restored": 0, "replay_had": 200, "replay_lost": True}
+    entries.append({**entries[0], **resumed})
+    (lost / "provenance.json").write_text(json.dumps(entries))
+    proc = run_ddpg(["plot", str(root), "random_episodes=3"], tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = " ".join(proc.stderr.split())
+    assert f"left out: {lost} (resumed at frame 200 with less replay than it had)" in out
+    rows = {r["group"]: r for r in csv.DictReader((root / "scores.csv").open())}
+    assert rows["target_bn"]["runs"] == "1"
+    assert "left out, resumed with less replay than it had" in (root / "scores.md").read_text()
+    proc = run_ddpg(["plot", str(root), "random_episodes=3", "keep_replay_lost=true"], tmp_path)
+    assert proc.returncode == 0 and "kept (keep_replay_lost=true)" in " ".join(proc.stderr.split())
+    rows = {r["group"]: r for r in csv.DictReader((root / "scores.csv").open())}
+    assert rows["target_bn"]["runs"] == "2"
 
 
 def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_path):

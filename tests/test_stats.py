@@ -95,3 +95,62 @@ def test_performance_profiles_are_rliables_and_drawn(tmp_path):
 
     image = mpimg.imread(out)
     assert image.shape[0] > 300 and image.std() > 0.05  # a drawn figure, not a blank canvas
+
+
+# ---- the stratified bootstrap enumerated, against brute force ------------------------------
+
+
+def _brute(n: int):
+    """Every resample of n runs as a tuple of indices (n^n of them, equally likely)."""
+    import itertools
+
+    return list(itertools.product(range(n), repeat=n))
+
+
+def _brute_quantiles(values: list[float]) -> tuple[float, float]:
+    v = np.sort(np.array(values))
+    cdf = np.arange(1, len(v) + 1) / len(v)
+    return float(v[np.searchsorted(cdf, 0.025 - 1e-12)]), float(v[np.searchsorted(cdf, 0.975 - 1e-12)])
+
+
+@pytest.mark.parametrize(("n", "tasks", "seed"), [(2, 3, 0), (3, 2, 1), (3, 1, 2)])
+def test_the_exact_interval_of_p_is_the_one_every_resample_gives(n, tasks, seed):
+    """P(X > Y) under every pair of stratified resamples (each task's X and Y drawn apart),
+    counted by brute force; ties on a coarse grid of scores so that half-counts matter."""
+    rng = np.random.default_rng(seed)
+    x = rng.integers(0, 4, (n, tasks)).astype(float)
+    y = rng.integers(0, 4, (n, tasks)).astype(float)
+    idx = np.array(_brute(n))  # (n^n, n)
+    per_task = []
+    for t in range(tasks):
+        a = x[idx, t][:, None, :, None]  # every resample of X against every one of Y
+        b = y[idx, t][None, :, None, :]
+        per_task.append(((a > b) + 0.5 * (a == b)).mean(axis=(2, 3)).ravel())
+    grids = np.meshgrid(*per_task, indexing="ij")
+    means = list(np.mean(grids, axis=0).ravel())
+    point, low, high = stats.exact_improvement_ci(x, y)
+    assert point == pytest.approx(stats.probability_of_improvement(x, y))
+    assert (low, high) == pytest.approx(_brute_quantiles(means))
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_the_exact_interval_of_one_tasks_iqm_is_the_one_every_resample_gives(n):
+    x = np.random.default_rng(n).normal(size=n)
+    values = [stats.iqm(x[list(i)][:, None]) for i in _brute(n)]
+    point, low, high = stats.exact_iqm_ci(x)
+    assert point == pytest.approx(stats.iqm(x[:, None]))
+    assert (low, high) == pytest.approx(_brute_quantiles(values))
+    if n == 3:  # a run drawn three times has probability 1/27 > 2.5%: the seeds' range
+        assert (low, high) == (x.min(), x.max())
+    if n == 5:  # the IQM is the lowest run's only when 4 of 5 draws are it: 21/3125 < 2.5%
+        assert x.min() < low and high < x.max()
+
+
+@pytest.mark.thorough  # rliable's 4000 resamples: about 10-25 s
+def test_the_exact_interval_is_where_rliables_bootstrap_converges():
+    rng = np.random.default_rng(7)
+    x, y = rng.normal(size=(5, 3)), rng.normal(size=(5, 3)) + 0.3
+    exact = stats.exact_improvement_ci(x, y)
+    sampled = stats.improvement_ci(x, y, reps=4000)
+    assert exact[0] == pytest.approx(sampled[0])
+    assert exact[1] == pytest.approx(sampled[1], abs=0.02) and exact[2] == pytest.approx(sampled[2], abs=0.02)

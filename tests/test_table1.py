@@ -78,15 +78,21 @@ def test_claims_are_the_pairwise_probabilities_per_task_and_over_all(written):
         "dm_control:cartpole-balance:repeat=3:episodes=10"
     ]
 
-    def finals(variant):
-        return [(evals(p)[-1] - rand) / (1000 - rand) for p in cartpole(variant)]
+    def finals(variant, reading):
+        pick = (lambda e: e[-1]) if reading == "last" else (lambda e: np.mean(e[-5:]))
+        return [(pick(evals(p)) - rand) / (1000 - rand) for p in cartpole(variant)]
 
     for a, b in (("target_bn", "dpg_bn"), ("target", "dpg"), ("target_bn", "target"), ("dpg_bn", "dpg")):
-        x, y = finals(a), finals(b)
-        p = np.mean([(xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y])
         (row,) = [r for r in data["claims"] if (r["a"], r["b"], r["where"]) == (a, b, "cartpole-balance")]
-        assert row["p"] == pytest.approx(p)
-        assert row["verdict"] == table1.verdict(row["low"], row["high"], row["runs"])
+        said = []
+        for reading in ("last", "last5"):
+            x, y = finals(a, reading), finals(b, reading)
+            p = np.mean([(xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y])
+            got = row[reading]
+            assert got["p"] == pytest.approx(p)
+            assert got["verdict"].startswith(table1.verdict(got["low"], got["high"], got["runs"]))
+            said.append(got["verdict"])
+        assert row["verdict"] == table1.both_readings(*said)
     overall = [r for r in data["claims"] if r["where"] == table1.ALL]
     assert {(r["a"], r["b"]) for r in overall} == {
         ("target_bn", "dpg_bn"),
@@ -94,7 +100,7 @@ def test_claims_are_the_pairwise_probabilities_per_task_and_over_all(written):
         ("target_bn", "target"),
         ("dpg_bn", "dpg"),
     }
-    assert all(r["tasks"] == ["Pendulum-v1", "cartpole-balance"] for r in overall)
+    assert all(r["last"]["tasks"] == ["Pendulum-v1", "cartpole-balance"] for r in overall)
 
 
 def test_pixels_are_compared_at_the_frames_both_reached(written):
@@ -200,5 +206,27 @@ def test_the_row_over_all_tasks_leaves_out_flat_tasks_and_reports_leave_one_out(
     assert over["verdict"] == table1.robust_verdict(over["low"], over["high"], over["runs"], loo)
     assert over["verdict"].startswith("not shown")  # 0.70 [0.46, 0.89] over a, b, c
     assert [r["where"] for r in rows] == [table1.ALL, "a", "b", "c", "flat"]
-    text = "\n".join(table1.verdict_markdown(rows, []))
-    assert "left out, neither above random: flat" in text and "1 of 3 (a)" in text
+    text = "\n".join(table1.verdict_markdown(table1.side_by_side({"last": rows, "last5": rows}), []))
+    assert "left out, neither above random: flat" in text and "alone on 1 of 3 (a)" in text
+
+
+def test_a_claim_holds_only_where_it_holds_under_both_readings():
+    both = table1.both_readings
+    assert both("holds", "holds") == "holds"
+    assert both("holds, resting on a", "holds").startswith("holds under both (last: holds, resting on a;")
+    assert both("holds", "not shown (the interval includes 0.5)").startswith("depends on the reading")
+    assert both("not shown (x)", None).startswith("depends on the reading")
+    assert both("reversed (B is better)", "reversed (B is better)") == "reversed (B is better)"
+
+
+def test_the_last_five_reading_is_the_mean_of_the_last_five_evaluations():
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.runs import Run
+
+    evals_ = [(f * 1000, float(v)) for f, v in enumerate([0, 10, 20, 30, 40, 50, 60], start=1)]
+    run = Run(REPO, OmegaConf.create({}), [], {}, "done", evals_)
+    assert table1.score_at(run) == 60.0
+    assert table1.score_at(run, reading="last5") == pytest.approx(np.mean([20, 30, 40, 50, 60]))
+    assert table1.score_at(run, frame=4000, reading="last5") == pytest.approx(np.mean([0, 10, 20, 30]))
+    assert table1.score_at(run, frame=500) is None
