@@ -233,6 +233,34 @@ def _task(fn: Callable) -> Callable:
     return task
 
 
+def _closest_key(head: str) -> str:
+    """ "; did you mean ..." for an unknown key (Hydra: "Key 'noize' not in 'TrainConfig'", or
+    "Could not override 'noize'"), from the train schema's keys and groups; "" otherwise."""
+    import difflib
+    import re
+
+    found = re.search(r"Key '([^']+)' (?:is )?not in|Could not override '([^']+)'", head)
+    if not found:
+        return ""
+    key = found.group(1) or found.group(2)
+    from dataclasses import fields, is_dataclass
+
+    from ddpg_cli.config import TrainConfig
+
+    def names(cls, prefix: str) -> list[str]:
+        out = []
+        for f in fields(cls):
+            out.append(prefix + f.name)
+            factory = f.default_factory  # a nested group: its dataclass
+            if isinstance(factory, type) and is_dataclass(factory):
+                out += names(factory, f"{prefix}{f.name}.")
+        return out
+
+    groups = [p.name for p in Path(conf_dir()).iterdir() if p.is_dir()]
+    close = difflib.get_close_matches(key, sorted(set(names(TrainConfig, "") + groups)), n=3, cutoff=0.6)
+    return f"; did you mean {', '.join(close)}?" if close else ""
+
+
 def compose_error_line(err: BaseException) -> str:
     """Hydra's multi-line compose error as one line: what failed, the choices, the cause."""
     lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
@@ -251,7 +279,7 @@ def compose_error_line(err: BaseException) -> str:
         text += "; choose one of: " + ", ".join(options)
     if cause is not None and str(cause).strip():
         text += f" ({first_line(cause)})"
-    return text
+    return text + _closest_key(head)
 
 
 def check_composes(name: str, args: list[str]) -> None:

@@ -581,7 +581,8 @@ class EvalEnvOverrides:
 @dataclass
 class EvalCommandConfig:
     checkpoint: str = MISSING
-    """Path of a checkpoint written by `ddpg train` (e.g. .../checkpoints/last.pt)."""
+    """A checkpoint written by `ddpg train` (.../checkpoints/last.pt or best.pt), or a run
+    directory (its checkpoints/last.pt)."""
     episodes: int = 10
     """Deterministic episodes to run."""
     video: bool = False

@@ -40,12 +40,24 @@ def check_shapes(data: dict, env) -> None:
         )
 
 
+def checkpoint_path(given: str) -> Path:
+    """checkpoint=: a checkpoint file, or a run directory (its checkpoints/last.pt, the
+    policy the run ended with; checkpoints/best.pt names its best evaluation's)."""
+    path = Path(given)
+    if path.is_dir():
+        for candidate in (path / "checkpoints" / "last.pt", path / "last.pt"):
+            if candidate.is_file():
+                return candidate
+        raise UserError(f"checkpoint={given} is a directory without checkpoints/last.pt (a run dir has one)")
+    return path
+
+
 def evaluate(cfg, run_dir: Path) -> float:
     if cfg.episodes < 1:
         raise UserError(f"episodes={cfg.episodes} is out of range; allowed: >= 1")
     setup_torch(cfg.threads)
     device = resolve_device(cfg.device)
-    data = checkpoint.load(cfg.checkpoint, map_location=device)
+    data = checkpoint.load(checkpoint_path(cfg.checkpoint), map_location=device)
     train_cfg = stored_config(data, cfg.env)
     seed_everything(int(train_cfg.seed))
     env = make_env(train_cfg.env, int(train_cfg.seed), evaluation=True)
@@ -63,7 +75,7 @@ def evaluate(cfg, run_dir: Path) -> float:
     finally:
         env.close()
     result = {
-        "checkpoint": str(Path(cfg.checkpoint).resolve()),
+        "checkpoint": str(checkpoint_path(cfg.checkpoint).resolve()),
         "env": train_cfg.env.id,
         "step": int(data["step"]),
         "episodes": len(returns),

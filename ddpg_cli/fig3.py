@@ -136,10 +136,12 @@ def draw(data: dict[tuple[str, str], dict], out: Path) -> bool:
         ax.legend(fontsize=8, loc="upper left")
     for ax in list(axes.flat)[len(panels) :]:
         ax.axis("off")
+    import textwrap
+
     title = "the critic's estimate against the return observed (final evaluations; density)"
-    fig.suptitle(title, fontsize=10)
+    fig.suptitle(textwrap.fill(title, 45 * cols), fontsize=10)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return True
 

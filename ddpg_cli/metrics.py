@@ -278,5 +278,9 @@ def summary_table(title: str, rows: dict[str, Any]) -> Table:
     table.add_column("key", style="bold")
     table.add_column("value", overflow="fold")
     for key, value in rows.items():
-        table.add_row(key, f"{value:.4g}" if isinstance(value, float) else str(value))
+        if isinstance(value, float):  # no evaluation yet (a run stopped early): nan, -inf
+            text = f"{value:.4g}" if math.isfinite(value) else "- (no evaluation yet)"
+        else:
+            text = str(value)
+        table.add_row(key, text)
     return table

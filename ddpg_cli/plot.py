@@ -22,7 +22,7 @@ from rich.table import Table
 
 from ddpg_cli import fig3, table1
 from ddpg_cli.metrics import console, print_table
-from ddpg_cli.runs import Run, find_runs, replay_lost_at
+from ddpg_cli.runs import Run, check_keys, find_runs, replay_lost_at, skipped_line, started
 from ddpg_cli.runtime import check_choice
 from ddpg_cli.scores import normaliser, random_returns
 from ddpg_cli.stats import MIN_RUNS
@@ -86,7 +86,15 @@ def group_colours(table: dict[str, dict[str, list[Run]]]) -> dict[str, str]:
     return {g: PAPER_COLOURS[g] if g in PAPER_COLOURS else next(free) for g in groups}
 
 
-def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: str) -> None:
+def draw(
+    table: dict[str, dict[str, list[Run]]],
+    out: Path,
+    band: str,
+    title: str,
+    randoms: dict[str, float] | None = None,
+) -> None:
+    """plot.png: a panel per task, eval return (raw) against frames, each group's mean and
+    band, a uniform random policy's level as a dashed line, the legend under each panel."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,12 +105,12 @@ def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: st
     tasks = sorted(table)
     cols = min(len(tasks), 3)
     rows = math.ceil(len(tasks) / cols)
-    # long group names (several group_by keys) go in a legend under each plot, not over it
-    below = max((len(g) for t in table.values() for g in t), default=0) > 40
-    entries = max((len(t) for t in table.values()), default=0)
-    height = 3.8 + (0.2 * entries + 0.3 if below else 0.0)
+    entries = max((len(t) for t in table.values()), default=0) + 1  # + the random line
+    long_names = max((len(g) for t in table.values() for g in t), default=0) > 40
+    legend_rows = entries if long_names else math.ceil(entries / 2)
+    height = 4.4 + 0.25 * legend_rows
     fig, axes = plt.subplots(
-        rows, cols, figsize=(5 * cols * (1.6 if below else 1), height * rows), squeeze=False
+        rows, cols, figsize=(6.4 * cols * (1.4 if long_names else 1), height * rows), squeeze=False
     )
     colours = group_colours(table)
     for ax, task in zip(axes.flat, tasks, strict=False):
@@ -114,20 +122,28 @@ def draw(table: dict[str, dict[str, list[Run]]], out: Path, band: str, title: st
             label = f"{group} ({_status_counts(runs)})"
             ax.plot(steps, mean, color=colours[group], label=label, lw=1.8)
             ax.fill_between(steps, low, high, color=colours[group], alpha=0.2, lw=0)
-        ax.set_title(task)
-        ax.set_xlabel("environment frames")
-        ax.set_ylabel("eval return")
+        env = next(iter(table[task].values()))[0].config.env
+        rand = (randoms or {}).get(f"{task}:{env.action_repeat}")
+        if rand is not None:
+            ax.axhline(rand, color="black", lw=1, ls="--", alpha=0.6, label=f"random policy ({rand:.1f})")
+        ax.set_title(task, fontsize=11)
+        ax.set_xlabel("environment frames", fontsize=10)
+        ax.set_ylabel("eval return (raw)", fontsize=10)
+        ax.tick_params(labelsize=9)
         ax.grid(alpha=0.3)
-        if below:
-            ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), frameon=False)
-        else:
-            ax.legend(fontsize=7, loc="best")
+        ax.legend(
+            fontsize=9,
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.14),
+            frameon=False,
+            ncol=1 if long_names else 2,
+        )
     for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
     band_text = "mean ± std over seeds" if band == "std" else "mean, min-max over seeds"
-    fig.suptitle(textwrap.fill(f"{title} ({band_text})", 110), fontsize=10)
+    fig.suptitle(textwrap.fill(f"{title} ({band_text})", 110), fontsize=12)
     fig.tight_layout()
-    fig.savefig(out, dpi=110, bbox_inches="tight")
+    fig.savefig(out, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
@@ -417,8 +433,8 @@ def parse_pairs(text: str | None, groups: set[str]) -> list[tuple[str, str]]:
 
 def print_scores(rows: list[dict]) -> None:
     table = Table(title="final eval return over seeds; normalised: random 0, max 1")
-    for col in ("task", "group", "runs", "mean ± std", "best", "norm", "norm best"):
-        table.add_column(col, no_wrap=col in ("task", "group", "mean ± std"))
+    for col in ("task", "group", "runs", "final mean ± std", "best final", "norm", "norm best final"):
+        table.add_column(col, no_wrap=col in ("task", "group", "final mean ± std"))
     for r in rows:
         table.add_row(
             r["task"],
@@ -456,7 +472,15 @@ def plot(cfg) -> float:
     check_choice("band", cfg.band, ("std", "minmax"))
     root = Path(cfg.dir)
     keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
-    runs, lost = without_replay_lost(find_runs(root), bool(cfg.keep_replay_lost))
+    found, never = started(find_runs(root))
+    if never:
+        console.print(f"[yellow]note:[/] {skipped_line(never, root)}")
+    if not found:
+        from ddpg_cli.errors import UserError
+
+        raise UserError(f"no run under {root} has logged anything yet")
+    check_keys(found, keys, "group_by")
+    runs, lost = without_replay_lost(found, bool(cfg.keep_replay_lost))
     for line in lost:
         what = "kept (keep_replay_lost=true)" if cfg.keep_replay_lost else "left out"
         console.print(f"[yellow]note:[/] {what}: {line}; keep_replay_lost=true keeps such runs")
@@ -473,7 +497,7 @@ def plot(cfg) -> float:
         table[run.task][group_key(run, keys)].append(run)
     randoms = random_returns(runs, out_dir / "random_returns.json", int(cfg.random_episodes))
     png = out_dir / "plot.png"
-    draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title))
+    draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title), randoms)
     rows = score_rows(table, randoms)
     notes = provenance_notes(table)
     if lost:

@@ -255,6 +255,55 @@ def find_runs(root: str | Path) -> list[Run]:
     return runs
 
 
+def started(runs: list[Run]) -> tuple[list[Run], list[Run]]:
+    """(runs that logged anything, runs that never started: no metrics.csv row, e.g. a config
+    that failed validation or a run killed before its first episode)."""
+    ran = [r for r in runs if r.frames > 0 or r.evals]
+    return ran, [r for r in runs if r not in ran]
+
+
+def skipped_line(never: list[Run], root: Path) -> str:
+    """One line for the runs `started` put aside, with their errors where status.json has one."""
+    errors = sorted({str(read_status(r.path)[1].get("error", "")).strip() for r in never} - {""})
+    dirs = "run directory" if len(never) == 1 else "run directories"
+    text = f"skipped {len(never)} {dirs} under {root} that never started"
+    return text + (f" ({'; '.join(errors[:3])}{'; ...' if len(errors) > 3 else ''})" if errors else "")
+
+
+def config_keys(runs: list[Run]) -> list[str]:
+    """Every group name and dotted config key the runs have, or had at the values they ran
+    with (what group_by= and by= take)."""
+
+    def walk(node: dict, prefix: str) -> set[str]:
+        names = set()
+        for k, v in node.items():
+            names.add(f"{prefix}{k}")
+            if isinstance(v, dict):
+                names |= walk(v, f"{prefix}{k}.")
+        return names
+
+    keys: set[str] = set()
+    for run in runs:
+        keys |= set(run.choices) | set(run.task_overrides())
+        keys |= walk(cast(dict, OmegaConf.to_container(run.config)), "")
+    if runs:  # keys the runs' version lacked, at the values they ran with (Run.filled)
+        keys |= walk(cast(dict, OmegaConf.to_container(runs[0].filled())), "")
+    return sorted(keys)
+
+
+def check_keys(runs: list[Run], keys: list[str], what: str) -> None:
+    """Refuse (one line, with the closest names) a grouping key that none of the runs has: it
+    would put every run in one group named None."""
+    import difflib
+
+    known = config_keys(runs)
+    for key in keys:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=3, cutoff=0.6)
+            hint = f"; did you mean {', '.join(close)}?" if close else "; e.g. variant, noise, agent.tau"
+            raise UserError(f"{what}={key}: no run here has that group or key{hint}")
+
+
 def truncate_metrics(path: Path, frame: int) -> int:
     """Drop metrics.csv rows past `frame`; returns how many frames past it had been logged."""
     if not path.is_file():

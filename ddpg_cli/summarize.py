@@ -16,8 +16,9 @@ from typing import Any
 import numpy as np
 from rich.table import Table
 
+from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, print_table
-from ddpg_cli.runs import Run, find_runs
+from ddpg_cli.runs import Run, check_keys, find_runs, skipped_line, started
 from ddpg_cli.runtime import check_choice
 
 
@@ -72,8 +73,14 @@ def _f(x: float, digits: int = 1) -> str:
 def summarize(cfg) -> float:
     check_choice("objective", cfg.objective, ("final", "best"))
     root = Path(cfg.dir)
-    runs = find_runs(root)
+    runs, never = started(find_runs(root))
+    if never:
+        console.print(f"[yellow]note:[/] {skipped_line(never, root)}")
+    if not runs:
+        raise UserError(f"no run under {root} has logged anything yet")
     keys = [k.strip() for k in str(cfg.by).split(",") if k.strip()] if cfg.by else varying_keys(runs)
+    if cfg.by:
+        check_keys(runs, keys, "by")
     rows = summarize_runs(runs, keys, str(cfg.objective))
     out = root / "summary.csv"
     columns = ["rank", *keys, "runs", "done", "failed", "mean", "std", "best", "frames", "wall_time_s"]
