@@ -1,23 +1,34 @@
 # The README's commands. Everything installs into .venv on first use.
 PYTHON ?= python3
 VENV   ?= .venv
-# A CPU build of torch on this machine; e.g. `make install TORCH=torch` on a GPU box.
+# torch as pip finds it: from PyPI's default index on Linux x86_64 that is the CUDA build
+# (about 530 MB, plus CUDA packages); TORCH_INDEX=https://download.pytorch.org/whl/cpu gets
+# the CPU-only one. TORCH=torch leaves the version free.
 TORCH  ?= torch==2.13.0
+TORCH_INDEX ?=
 BIN    := $(VENV)/bin
+TORCH_FROM := $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX),)
 STAMP  := $(VENV)/.installed
 ARGS   ?=
 PYTEST_ARGS ?=
 
-.PHONY: install train test test-fast check-tuned lint mutants bench bench-parity clean
+.PHONY: install install-runtime train test test-fast check-tuned lint mutants bench bench-parity clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet "$(TORCH)"
+	$(BIN)/python -m pip install --quiet $(TORCH_FROM) "$(TORCH)"
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
+
+# what running ddpg needs and no more (plot's statistics included; no test or lint tools)
+install-runtime:
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet $(TORCH_FROM) "$(TORCH)"
+	$(BIN)/python -m pip install --quiet -e ".[stats]"
 
 train: install
 	$(BIN)/ddpg train env=cartpole_swingup $(ARGS)
@@ -53,7 +64,7 @@ BENCH_ARGS ?=
 $(BENCH_STAMP): pyproject.toml
 	test -x $(BENCH_VENV)/bin/python || $(PYTHON) -m venv $(BENCH_VENV)
 	$(BENCH_VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(BENCH_VENV)/bin/python -m pip install --quiet "$(TORCH)"
+	$(BENCH_VENV)/bin/python -m pip install --quiet $(TORCH_FROM) "$(TORCH)"
 	$(BENCH_VENV)/bin/python -m pip install --quiet -e ".[stats]" "stable-baselines3==2.9.2" "shimmy[dm-control]==2.0.1"
 	touch $(BENCH_STAMP)
 
