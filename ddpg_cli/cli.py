@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -309,6 +310,35 @@ def check_composes(name: str, args: list[str]) -> None:
         raise UserError(f"missing required value(s): {', '.join(missing)} (e.g. {example})")
 
 
+HELP_SCHEMAS = {"train": "TrainConfig", "eval": "EvalCommandConfig", "plot": "PlotCommandConfig"}
+HELP_SCHEMAS["summarize"] = "SummarizeCommandConfig"
+
+
+def annotate_help(text: str, command: str) -> str:
+    """Hydra's --help with each config key's meaning from the schema's docstrings beside it
+    (`key: value  # what it is`)."""
+    from ddpg_cli import config
+
+    docs = config.key_docs(getattr(config, HELP_SCHEMAS[command]))
+    lines: list[str] = []
+    path: list[tuple[int, str]] = []  # (indent, key) of the enclosing YAML mappings
+    in_config = False
+    for line in text.splitlines():
+        if line.startswith("== Config =="):
+            in_config = True
+        found = re.match(r"^( *)([A-Za-z_][\w]*):(.*)$", line) if in_config else None
+        if found:
+            indent = len(found.group(1))
+            path = [(i, k) for i, k in path if i < indent]
+            key = ".".join([k for _, k in path] + [found.group(2)])
+            path.append((indent, found.group(2)))
+            if key in docs and found.group(3).strip():
+                doc = docs[key] if len(docs[key]) <= 100 else docs[key][:99].rstrip() + "…"
+                line = f"{line}  # {doc}"
+        lines.append(line)
+    return "\n".join(lines) + "\n"
+
+
 def run_command(name: str, args: list[str]) -> None:
     import hydra
 
@@ -322,6 +352,18 @@ def run_command(name: str, args: list[str]) -> None:
     from ddpg_cli.sweeps import SweepReport
 
     SweepReport.failed = []
+    if "--help" in args or "-h" in args:
+        import contextlib
+        import io
+
+        buffer = io.StringIO()
+        with contextlib.redirect_stdout(buffer):
+            try:
+                app()
+            except SystemExit:
+                pass
+        sys.stdout.write(annotate_help(buffer.getvalue(), name))
+        return
     try:
         app()
     except ValueError as err:  # Hydra's own flag checks (e.g. -m with --cfg) raise these

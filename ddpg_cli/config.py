@@ -11,6 +11,7 @@ run being resumed), filling in the keys it lacks.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field, is_dataclass
 from enum import StrEnum
 from typing import Any
@@ -771,3 +772,37 @@ def check_known_keys(cfg) -> None:
         raise UserError(
             f"unknown config key '{name}' (a '+' override added it; the schema has no such key){hint}"
         )
+
+
+def key_docs(root: type | None = None) -> dict[str, str]:
+    """Each dotted key of a command's schema (TrainConfig by default) and the first sentence
+    of its docstring (the string under the field in this file): what `--help` shows."""
+    import ast
+    import inspect
+
+    root = root or TrainConfig
+    tree = ast.parse(inspect.getsource(inspect.getmodule(root)))  # type: ignore[arg-type]
+    docs: dict[str, dict[str, str]] = {}
+    for node in tree.body:
+        if isinstance(node, ast.ClassDef):
+            body, fields_doc = node.body, {}
+            for a, b in zip(body, body[1:], strict=False):
+                named = isinstance(a, ast.AnnAssign) and isinstance(a.target, ast.Name)
+                said = isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)
+                if named and said and isinstance(b.value.value, str):  # type: ignore[attr-defined]
+                    text = " ".join(b.value.value.split())  # type: ignore[attr-defined]
+                    fields_doc[a.target.id] = text.split(". ")[0].rstrip(".")  # type: ignore[attr-defined]
+            docs[node.name] = fields_doc
+
+    out: dict[str, str] = {}
+
+    def walk(cls: type, prefix: str) -> None:
+        for f in dataclasses.fields(cls):
+            factory = f.default_factory
+            if isinstance(factory, type) and dataclasses.is_dataclass(factory):
+                walk(factory, f"{prefix}{f.name}.")
+            elif f.name in docs.get(cls.__name__, {}):
+                out[prefix + f.name] = docs[cls.__name__][f.name]
+
+    walk(root, "")
+    return out

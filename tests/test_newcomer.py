@@ -86,3 +86,24 @@ def test_eval_takes_a_run_directory_and_a_stopped_summary_has_no_nan(ddpg_here, 
     table = summary_table("t", {"final eval return": float("nan"), "best eval return": float("-inf")})
     cells = [str(c) for col in table.columns for c in col._cells]
     assert "- (no evaluation yet)" in cells and not any(c in ("nan", "-inf") for c in cells)
+
+
+def test_help_gives_each_keys_meaning_from_the_schema(ddpg_here, capsys):
+    from ddpg_cli.config import key_docs
+
+    docs = key_docs()
+    assert docs["agent.tau"].startswith("Soft target update rate")
+    assert docs["eval.q_stride"].startswith("Every this many agent steps")
+    from hydra.core.global_hydra import GlobalHydra
+
+    from ddpg_cli.cli import main
+
+    ddpg_here(["train", "noize=1"])  # the fixture's set-up (cwd, env, argv)
+    GlobalHydra.instance().clear()
+    capsys.readouterr()
+    main(["train", "--help"])
+    GlobalHydra.instance().clear()
+    out = capsys.readouterr().out
+    assert "\n  tau: 0.001  # Soft target update rate" in out  # agent.tau, under agent:
+    assert "\n  gamma: 0.99  # Discount factor" in out
+    assert "\n  tau: []  # Per member agent.tau" in out  # population.tau: the path decides
