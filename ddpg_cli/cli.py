@@ -258,7 +258,10 @@ def _closest_key(head: str) -> str:
         return out
 
     groups = [p.name for p in Path(conf_dir()).iterdir() if p.is_dir()]
-    close = difflib.get_close_matches(key, sorted(set(names(TrainConfig, "") + groups)), n=3, cutoff=0.6)
+    known = set(names(TrainConfig, "") + groups)
+    if key in known:  # a real key that failed for another reason: nothing to suggest
+        return ""
+    close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
     return f"; did you mean {', '.join(close)}?" if close else ""
 
 
@@ -447,6 +450,13 @@ def main(argv: list[str] | None = None) -> None:
                 raise UserError(
                     f"ddpg {command} takes one directory ({POSITIONAL[command]}=...); also given: "
                     f"{', '.join(more)}. Gather the runs under one directory and pass that"
+                )
+        if command == "eval":
+            group = next((a for a in args if a.startswith("env=")), None)
+            if group:
+                raise UserError(
+                    f"ddpg eval takes its env from the checkpoint: {group} picks a group for ddpg "
+                    "train; override the stored env's keys instead (env.seed=5, env.id=...)"
                 )
         if command == "train":
             from ddpg_cli.config import renamed_hint

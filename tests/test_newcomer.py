@@ -107,3 +107,8 @@ def test_help_gives_each_keys_meaning_from_the_schema(ddpg_here, capsys):
     assert "\n  tau: 0.001  # Soft target update rate" in out  # agent.tau, under agent:
     assert "\n  gamma: 0.99  # Discount factor" in out
     assert "\n  tau: []  # Per member agent.tau" in out  # population.tau: the path decides
+
+
+def test_eval_with_a_train_env_group_says_what_to_write(ddpg_here):
+    line = one_error_line(ddpg_here(["eval", "checkpoint=x.pt", "env=walker_walk"]))
+    assert "takes its env from the checkpoint" in line and "env.seed=5" in line
