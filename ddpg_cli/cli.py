@@ -419,6 +419,18 @@ def more_directories(args: list[str]) -> list[str]:
     return more
 
 
+def refuse_eval_env_group(command: str, args: list[str]) -> None:
+    """`ddpg eval env=walker_walk`: the env group is train's; eval's env is the checkpoint's."""
+    from ddpg_cli.errors import UserError
+
+    group = next((a for a in args if a.startswith("env=")), None)
+    if command == "eval" and group:
+        raise UserError(
+            f"ddpg eval takes its env from the checkpoint: {group} picks a group for ddpg "
+            "train; override the stored env's keys instead (env.seed=5, env.id=...)"
+        )
+
+
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     if not argv or argv[0] in ("-h", "--help", "help"):
@@ -451,13 +463,7 @@ def main(argv: list[str] | None = None) -> None:
                     f"ddpg {command} takes one directory ({POSITIONAL[command]}=...); also given: "
                     f"{', '.join(more)}. Gather the runs under one directory and pass that"
                 )
-        if command == "eval":
-            group = next((a for a in args if a.startswith("env=")), None)
-            if group:
-                raise UserError(
-                    f"ddpg eval takes its env from the checkpoint: {group} picks a group for ddpg "
-                    "train; override the stored env's keys instead (env.seed=5, env.id=...)"
-                )
+        refuse_eval_env_group(command, args)
         if command == "train":
             from ddpg_cli.config import renamed_hint
 
