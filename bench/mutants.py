@@ -39,6 +39,7 @@ COLLECT, LEARN, LOOP = "ddpg_cli/collector.py", "ddpg_cli/learner.py", "ddpg_cli
 REPLAY, NOISE = "ddpg_cli/agent/replay.py", "ddpg_cli/agent/noise.py"
 DMC, WRAPPERS = "ddpg_cli/envs/dmc.py", "ddpg_cli/envs/factory.py"
 EVAL, STATE = "ddpg_cli/evaluator.py", "ddpg_cli/run_state.py"
+Q_EST = "ddpg_cli/q_estimates.py"
 # name: (file, the text as it is, the text mutated); each text appears exactly once
 MUTANTS = {
     "clipped double Q takes the max": (
@@ -243,6 +244,46 @@ MUTANTS = {
         'stopped = status in ("interrupted", "crashed", "running")',
         "stopped = False",
     ),
+    "Fig. 3's Q read with the critic in train mode": (
+        Q_EST,
+        "    critic.eval()\n",
+        "",
+    ),
+    "Fig. 3's observed return undiscounted": (
+        Q_EST,
+        "acc = float(rewards[t]) + gamma * acc",
+        "acc = float(rewards[t]) + acc",
+    ),
+    "Fig. 3's cut-off weight one step short": (
+        Q_EST,
+        "tail = 0.0 if terminated else self.gamma ** (n - int(t))",
+        "tail = 0.0 if terminated else self.gamma ** (n - int(t) - 1)",
+    ),
+    "Fig. 3's Q not divided by reward_scale": (
+        Q_EST,
+        "/ float(agent.cfg.reward_scale)).astype",
+        ").astype",
+    ),
+    "a resume without its replay is not flagged": (
+        STATE,
+        "return self.restored < self.had if self.had is not None else self.restored == 0",
+        "return False",
+    ),
+    "the last-five reading takes the last four": (
+        "ddpg_cli/table1.py",
+        "float(np.mean(values[-5:]))",
+        "float(np.mean(values[-4:]))",
+    ),
+    "the exact bootstrap counts ties as wins": (
+        "ddpg_cli/stats.py",
+        "s = 2 * (x[:, None] > y[None, :]) + (x[:, None] == y[None, :])",
+        "s = 2 * (x[:, None] >= y[None, :])",
+    ),
+    "plot keeps a run resumed without its replay": (
+        "ddpg_cli/plot.py",
+        "        if keep or not lost:\n",
+        "        if True:\n",
+    ),
 }
 
 
@@ -253,6 +294,7 @@ FIRST = (
     "tests/test_agent.py",
     "tests/test_loop.py",
     "tests/test_run_state.py",
+    "tests/test_q_estimates.py",
 )
 
 

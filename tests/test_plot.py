@@ -325,3 +325,27 @@ def test_plot_names_groups_whose_runs_mix_commits_cpus_or_uncommitted_code(tmp_p
     assert "old: 1 of 2 runs record no provenance" in notes
     assert "isa: 2 CPUs (AMD EPYC, AMD EPYC (AVX512))" in notes
     assert "same isa" not in notes
+
+
+def test_a_run_resumed_with_less_replay_is_left_out_unless_kept(tmp_path):
+    from omegaconf import OmegaConf
+
+    from ddpg_cli.plot import without_replay_lost
+    from ddpg_cli.runs import Run
+
+    def run(name: str, *entries: dict) -> Run:
+        path = tmp_path / name
+        path.mkdir()
+        (path / "provenance.json").write_text(json.dumps(list(entries)))
+        return Run(path, OmegaConf.create({"env": {"id": "cartpole-swingup"}}), [], {}, "done")
+
+    start = {"from_frame": 0, "commit": "a" * 40, "cpu": "AMD EPYC"}
+    whole = run("whole", start, {**start, "from_frame": 300, "replay_restored": 90, "replay_had": 90})
+    whole_entries = [start, {**start, "from_frame": 300, "replay_lost": False}]
+    (whole.path / "provenance.json").write_text(json.dumps(whole_entries))
+    lost = run("lost", start, {**start, "from_frame": 386_087, "replay_restored": 0, "replay_lost": True})
+    kept, lines = without_replay_lost([whole, lost], keep=False)
+    assert kept == [whole]
+    assert lines == [f"{lost.path} (resumed at frame 386,087 with less replay than it had)"]
+    kept, lines = without_replay_lost([whole, lost], keep=True)
+    assert kept == [whole, lost] and len(lines) == 1
