@@ -239,7 +239,7 @@ def write_scores(rows: list[dict], out_dir: Path, notes: list[str] | None = None
         "actions."
     )
     if notes:
-        lines += ["", "Groups of mixed provenance (each run's provenance.json):", ""]
+        lines += ["", "Provenance (each run's provenance.json): mixed groups, runs left out:", ""]
         lines += [f"- {note}" for note in notes]
     (out_dir / "scores.md").write_text("\n".join(lines) + "\n")
 
@@ -468,28 +468,35 @@ def without_replay_lost(runs: list[Run], keep: bool) -> tuple[list[Run], list[st
     return kept, lines
 
 
-def plot(cfg) -> float:
-    check_choice("band", cfg.band, ("std", "minmax"))
-    root = Path(cfg.dir)
-    keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
+def plotted_runs(root: Path, keys: list[str], keep_replay_lost: bool) -> tuple[list[Run], list[str]]:
+    """The runs under root that `ddpg plot` reads, each put-aside run said in one line: those
+    that never started are skipped; those resumed with less replay than they had are left out
+    unless kept. Refused (one line): a grouping key no run has, or nothing left to plot.
+    Returns the runs and the replay-lost lines (for scores.md)."""
+    from ddpg_cli.errors import UserError
+
     found, never = started(find_runs(root))
     if never:
         console.print(f"[yellow]note:[/] {skipped_line(never, root)}")
     if not found:
-        from ddpg_cli.errors import UserError
-
         raise UserError(f"no run under {root} has logged anything yet")
     check_keys(found, keys, "group_by")
-    runs, lost = without_replay_lost(found, bool(cfg.keep_replay_lost))
+    runs, lost = without_replay_lost(found, keep_replay_lost)
+    what = "kept (keep_replay_lost=true)" if keep_replay_lost else "left out"
     for line in lost:
-        what = "kept (keep_replay_lost=true)" if cfg.keep_replay_lost else "left out"
         console.print(f"[yellow]note:[/] {what}: {line}; keep_replay_lost=true keeps such runs")
     if not runs:
-        from ddpg_cli.errors import UserError
-
         raise UserError(
             f"every run under {root} was resumed without its replay; keep_replay_lost=true plots them"
         )
+    return runs, [f"{what}, resumed with less replay than it had: {line}" for line in lost]
+
+
+def plot(cfg) -> float:
+    check_choice("band", cfg.band, ("std", "minmax"))
+    root = Path(cfg.dir)
+    keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
+    runs, lost = plotted_runs(root, keys, bool(cfg.keep_replay_lost))
     out_dir = Path(cfg.out) if cfg.out else root
     out_dir.mkdir(parents=True, exist_ok=True)
     table: dict[str, dict[str, list[Run]]] = defaultdict(lambda: defaultdict(list))
@@ -500,10 +507,7 @@ def plot(cfg) -> float:
     draw(table, png, str(cfg.band), figure_title(root, keys, cfg.title), randoms)
     rows = score_rows(table, randoms)
     notes = provenance_notes(table)
-    if lost:
-        what = "kept" if cfg.keep_replay_lost else "left out"
-        notes += [f"{what}, resumed with less replay than it had: {line}" for line in lost]
-    write_scores(rows, out_dir, notes)
+    write_scores(rows, out_dir, notes + lost)
     print_scores(rows)
     for note in notes:
         console.print(f"[yellow]note:[/] mixed provenance: {note}")
