@@ -77,7 +77,7 @@ class Recorded:
     [
         (["agent.reward_scale=0.1"], "pendulum"),  # one critic, scaled rewards, a time limit
         (["preset=td3"], "pendulum"),  # two critics: the first
-        (["variant=target_bn", "network.bn_scope=all"], "inverted_pendulum"),  # critic batch norm; terminations
+        (["variant=target_bn", "network.bn_scope=all"], "inverted_pendulum"),  # BN in Q; terminates
     ],
 )
 def test_recorded_q_is_the_first_critic_in_eval_mode_and_ret_the_discounted_rewards(overrides, env_name):
