@@ -295,6 +295,9 @@ FIRST = (
     "tests/test_loop.py",
     "tests/test_run_state.py",
     "tests/test_q_estimates.py",
+    "tests/test_table1.py",
+    "tests/test_stats.py",
+    "tests/test_plot.py",
 )
 
 
