@@ -210,6 +210,8 @@ def read_run(path: Path) -> Run:
 RESULT_FILES = (
     "metrics.csv",
     "status.json",
+    "provenance.json",
+    "q.csv.gz",
     ".hydra/config.yaml",
     ".hydra/overrides.yaml",
     ".hydra/hydra.yaml",
