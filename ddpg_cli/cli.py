@@ -238,27 +238,15 @@ def _closest_key(head: str) -> str:
     """ "; did you mean ..." for an unknown key (Hydra: "Key 'noize' not in 'TrainConfig'", or
     "Could not override 'noize'"), from the train schema's keys and groups; "" otherwise."""
     import difflib
-    import re
 
     found = re.search(r"Key '([^']+)' (?:is )?not in|Could not override '([^']+)'", head)
     if not found:
         return ""
     key = found.group(1) or found.group(2)
-    from dataclasses import fields, is_dataclass
-
-    from ddpg_cli.config import TrainConfig
-
-    def names(cls, prefix: str) -> list[str]:
-        out = []
-        for f in fields(cls):
-            out.append(prefix + f.name)
-            factory = f.default_factory  # a nested group: its dataclass
-            if isinstance(factory, type) and is_dataclass(factory):
-                out += names(factory, f"{prefix}{f.name}.")
-        return out
+    from ddpg_cli.config import TrainConfig, schema_fields
 
     groups = [p.name for p in Path(conf_dir()).iterdir() if p.is_dir()]
-    known = set(names(TrainConfig, "") + groups)
+    known = {name for name, _, _ in schema_fields(TrainConfig)} | set(groups)
     if key in known:  # a real key that failed for another reason: nothing to suggest
         return ""
     close = difflib.get_close_matches(key, sorted(known), n=3, cutoff=0.6)
@@ -313,8 +301,12 @@ def check_composes(name: str, args: list[str]) -> None:
         raise UserError(f"missing required value(s): {', '.join(missing)} (e.g. {example})")
 
 
-HELP_SCHEMAS = {"train": "TrainConfig", "eval": "EvalCommandConfig", "plot": "PlotCommandConfig"}
-HELP_SCHEMAS["summarize"] = "SummarizeCommandConfig"
+HELP_SCHEMAS = {
+    "train": "TrainConfig",
+    "eval": "EvalCommandConfig",
+    "plot": "PlotCommandConfig",
+    "summarize": "SummarizeCommandConfig",
+}
 
 
 def annotate_help(text: str, command: str) -> str:

@@ -794,15 +794,24 @@ def key_docs(root: type | None = None) -> dict[str, str]:
                     fields_doc[a.target.id] = text.split(". ")[0].rstrip(".")  # type: ignore[attr-defined]
             docs[node.name] = fields_doc
 
-    out: dict[str, str] = {}
+    return {
+        key: docs[owner.__name__][f.name]
+        for key, owner, f in schema_fields(root)
+        if f.name in docs.get(owner.__name__, {})
+    }
+
+
+def schema_fields(root: type) -> list[tuple[str, type, dataclasses.Field]]:
+    """Every key of a schema, nested groups and their keys included, as (dotted key, the
+    dataclass it is a field of, the field): what --help annotates and typos are matched to."""
+    out: list[tuple[str, type, dataclasses.Field]] = []
 
     def walk(cls: type, prefix: str) -> None:
         for f in dataclasses.fields(cls):
-            factory = f.default_factory
+            out.append((prefix + f.name, cls, f))
+            factory = f.default_factory  # a nested group: its dataclass
             if isinstance(factory, type) and dataclasses.is_dataclass(factory):
                 walk(factory, f"{prefix}{f.name}.")
-            elif f.name in docs.get(cls.__name__, {}):
-                out[prefix + f.name] = docs[cls.__name__][f.name]
 
     walk(root, "")
     return out

@@ -57,7 +57,8 @@ def evaluate(cfg, run_dir: Path) -> float:
         raise UserError(f"episodes={cfg.episodes} is out of range; allowed: >= 1")
     setup_torch(cfg.threads)
     device = resolve_device(cfg.device)
-    data = checkpoint.load(checkpoint_path(cfg.checkpoint), map_location=device)
+    ckpt = checkpoint_path(cfg.checkpoint)
+    data = checkpoint.load(ckpt, map_location=device)
     train_cfg = stored_config(data, cfg.env)
     seed_everything(int(train_cfg.seed))
     env = make_env(train_cfg.env, int(train_cfg.seed), evaluation=True)
@@ -75,7 +76,7 @@ def evaluate(cfg, run_dir: Path) -> float:
     finally:
         env.close()
     result = {
-        "checkpoint": str(checkpoint_path(cfg.checkpoint).resolve()),
+        "checkpoint": str(ckpt.resolve()),
         "env": train_cfg.env.id,
         "step": int(data["step"]),
         "episodes": len(returns),
