@@ -40,6 +40,7 @@ REPLAY, NOISE = "ddpg_cli/agent/replay.py", "ddpg_cli/agent/noise.py"
 DMC, WRAPPERS = "ddpg_cli/envs/dmc.py", "ddpg_cli/envs/factory.py"
 EVAL, STATE = "ddpg_cli/evaluator.py", "ddpg_cli/run_state.py"
 Q_EST = "ddpg_cli/q_estimates.py"
+RUNS = "ddpg_cli/runs.py"
 # name: (file, the text as it is, the text mutated); each text appears exactly once
 MUTANTS = {
     "clipped double Q takes the max": (
@@ -284,6 +285,98 @@ MUTANTS = {
         "        if keep or not lost:\n",
         "        if True:\n",
     ),
+    # ---- the path matrix's rows (tests/paths.py) ----
+    "uniform sampling never draws the newest slot": (
+        REPLAY,
+        "        return self.rng.integers(0, self.size, size=batch_size)\n",
+        "        return self.rng.integers(0, max(self.size - 1, 1), size=batch_size)\n",
+    ),
+    "PER's beta not annealed towards 1": (
+        REPLAY,
+        "return self.beta0 + (1.0 - self.beta0) * min(max(progress, 0.0), 1.0)",
+        "return self.beta0",
+    ),
+    "a stale pixel slot keeps its priority": (REPLAY, "            self.prio.removed(stale)\n", ""),
+    "PER's largest priority is the last batch's": (
+        REPLAY,
+        "self.max_priority = max(self.max_priority, float(priority.max()))",
+        "self.max_priority = float(priority.max())",
+    ),
+    "an n-step cut stored as a termination": (
+        REPLAY,
+        "            out.append(self._emit(self.last_next_obs, False))",
+        "            out.append(self._emit(self.last_next_obs, True))",
+    ),
+    "a resumed n-step replay forgets its last observation": (
+        REPLAY,
+        'self.last_next_obs = arrays["nstep_next_obs"] if "nstep_next_obs" in arrays else None',
+        "self.last_next_obs = None",
+    ),
+    "a resumed prioritized replay forgets its largest priority": (
+        REPLAY,
+        'self.prio.max_priority = float(arrays["max_priority"])',
+        "self.prio.max_priority = 1.0",
+    ),
+    "resume leaves torch's random stream as built (TD3's target noise)": (
+        "ddpg_cli/runtime.py",
+        '    torch.set_rng_state(state["torch"])\n',
+        "",
+    ),
+    "a resumed obs_norm counts its states from zero": (
+        "ddpg_cli/agent/obs_norm.py",
+        'for name in ("count", "mean", "m2"):',
+        'for name in ("mean", "m2"):',
+    ),
+    "with a video the evaluation runs one episode more": (
+        EVAL,
+        "self.env, self.episodes - len(returns), trace=trace)",
+        "self.env, self.episodes, trace=trace)",
+    ),
+    "the video's episode leaves out the critic's estimates": (
+        EVAL,
+        "run_episodes(self.agent.act, self.env, 1, frame_hook=recorder, trace=trace)",
+        "run_episodes(self.agent.act, self.env, 1, frame_hook=recorder)",
+    ),
+    "a gymnasium video at the render's size, not eval.video_size": (
+        "ddpg_cli/video.py",
+        "self.frames.append(resized(np.asarray(frame), self.size))",
+        "self.frames.append(np.asarray(frame))",
+    ),
+    "a crashed sweep job's run trained afresh": (
+        RUNS,
+        'stopped = status in ("interrupted", "crashed", "running")',
+        'stopped = status in ("interrupted",)',
+    ),
+    "a population goes on with a member's checkpoint missing": (
+        RUNS,
+        'if stopped and all((d / "checkpoints" / "last.pt").is_file() for d in checkpoint_dirs):',
+        'if stopped and any((d / "checkpoints" / "last.pt").is_file() for d in checkpoint_dirs):',
+    ),
+    "an untracked file makes the source dirty": (
+        RUNS,
+        'status = ["git", "status", "--porcelain", "--untracked-files=no"]',
+        'status = ["git", "status", "--porcelain"]',
+    ),
+    "a resume's provenance keeps the entries of what it redoes": (
+        RUNS,
+        'entries = [e for e in entries if e.get("from_frame", 0) < frame]',
+        "entries = list(entries)",
+    ),
+    "IQM as the plain mean": (
+        "ddpg_cli/stats.py",
+        "return float(metrics.aggregate_iqm(scores))",
+        "return float(np.mean(scores))",
+    ),
+    "scores normalised against 0, not the random return": (
+        "ddpg_cli/scores.py",
+        "return lambda value: (value - rand) / (r_max - rand)",
+        "return lambda value: value / r_max",
+    ),
+    "leave-one-task-out keeps the task it leaves out": (
+        "ddpg_cli/table1.py",
+        "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",
+        "loo = {t: _improvement(s, a, b, list(tasks), reps)[1:3] for t in tasks}",
+    ),
 }
 
 
@@ -298,6 +391,8 @@ FIRST = (
     "tests/test_table1.py",
     "tests/test_stats.py",
     "tests/test_plot.py",
+    "tests/test_properties.py",
+    "tests/test_requeue.py",
 )
 
 

@@ -473,7 +473,7 @@ class EvalConfig:
     """Record each evaluation's first episode as videos/eval-<frame>.mp4 (and log it to
     TensorBoard and W&B when they are on)."""
     video_size: int = 256
-    """Video frames are video_size x video_size."""
+    """Video frames are video_size x video_size (a gymnasium env's renders resized to it)."""
     q_stride: int = 5
     """Every this many agent steps of each eval episode, the critic's Q(s, a) beside the observed
     discounted return goes to q.csv.gz (the paper's Fig. 3; `ddpg plot` draws it); 0: off.

@@ -389,14 +389,15 @@ def cpu_model() -> str:
 PROVENANCE_PACKAGES = ("torch", "mujoco", "dm-control", "numpy", "gymnasium", "hydra-core")
 
 
-def source_commit() -> tuple[str | None, bool | None]:
-    """The git commit of the ddpg source that is running, and whether its tracked files
-    differ from it (None, None: not a git checkout, e.g. an installed wheel)."""
+def source_commit(here: Path | None = None) -> tuple[str | None, bool | None]:
+    """The git commit of the ddpg source that is running (of the tree at `here`), and
+    whether its tracked files differ from it: an untracked file does not make it dirty (None,
+    None: not a git checkout, e.g. an installed wheel)."""
     import subprocess
 
     # run in the source's directory, not with `git -C <path>`: the tests' guard against
     # unmarked ddpg subprocesses refuses any argument naming a directory called ddpg
-    here = Path(__file__).resolve().parent.parent
+    here = Path(__file__).resolve().parent.parent if here is None else here
     try:
         head = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=10

@@ -25,9 +25,10 @@ class VideoRecorder:
             self.frames.append(base.render_frame(self.size, self.size))
             return
         try:
-            self.frames.append(env.render())
+            frame = env.render()
         except gym.error.Error as err:
             raise UserError(f"cannot record a video of this env: {err}") from None
+        self.frames.append(resized(np.asarray(frame), self.size))
 
     def save(self, path: Path, fps: int = 30) -> Path:
         import imageio.v2 as imageio
@@ -35,6 +36,17 @@ class VideoRecorder:
         path.parent.mkdir(parents=True, exist_ok=True)
         imageio.mimwrite(path, self.frames, fps=fps, macro_block_size=1)  # type: ignore[arg-type]
         return path
+
+
+def resized(frame: np.ndarray, size: int) -> np.ndarray:
+    """A gymnasium render (its own size: 500 x 500 for the classic-control envs) as size x size,
+    nearest pixel, as dm_control renders at eval.video_size directly."""
+    h, w = frame.shape[:2]
+    if (h, w) == (size, size):
+        return frame
+    rows = (np.arange(size) * h) // size
+    cols = (np.arange(size) * w) // size
+    return frame[rows[:, None], cols[None, :]]
 
 
 def gif_bytes(frames: list[np.ndarray], fps: int = 30, every: int = 2) -> bytes:

@@ -30,16 +30,27 @@ TINY = [
 ]
 
 
+_COMPOSED: dict[tuple, object] = {}
+
+
 def compose(overrides: list[str] | None = None, config_name: str = "train"):
+    """Hydra's compose of conf/ with `overrides`, as `ddpg` composes it. Each distinct call is
+    composed once per process (about a second each, most of a small run's test) and handed
+    out as a deep copy, so no caller sees another's changes."""
+    import copy
+
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
     from ddpg_cli.cli import conf_dir
     from ddpg_cli.config import register
 
-    register()
-    with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
-        return hydra_compose(config_name=config_name, overrides=overrides or [])
+    key = (config_name, *(overrides or []))
+    if key not in _COMPOSED:
+        register()
+        with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
+            _COMPOSED[key] = hydra_compose(config_name=config_name, overrides=overrides or [])
+    return copy.deepcopy(_COMPOSED[key])
 
 
 # ---- tiers ----------------------------------------------------------------------------------

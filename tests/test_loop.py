@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from ddpg_cli.train import Trainer
+from tests import paths
 from tests.conftest import compose
 
 GAMMA = 0.9
@@ -56,13 +57,18 @@ def recorded(trainer: Trainer, episodes: list) -> Trainer:
     return trainer
 
 
+def with_frames(cfg, frames: int):
+    cfg.train.frames = frames
+    return cfg
+
+
 def stopped_mid_episode_then_resumed(overrides, run_dir, stop: int, total: int, episodes: list) -> Trainer:
     """A run to `stop` frames (mid-episode: last.pt says so), then resumed to `total`; both
     parts' episodes recorded into `episodes`. Returns the resumed Trainer."""
-    first = recorded(Trainer(compose([*overrides, f"train.frames={stop}"]), run_dir), episodes)
+    first = recorded(Trainer(with_frames(compose(overrides), stop), run_dir), episodes)
     first.run()
     assert torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["mid_episode"]
-    resumed = recorded(Trainer(compose([*overrides, f"train.frames={total}"]), run_dir), episodes)
+    resumed = recorded(Trainer(with_frames(compose(overrides), total), run_dir), episodes)
     resumed.run(resume=True)
     return resumed
 
@@ -103,18 +109,23 @@ def check_stored_is_what_the_env_gave(buffer, episodes: list, n_step: int) -> No
     assert starts == steps, f"{len(steps - starts)} steps stored by no transition"
 
 
-@pytest.mark.parametrize("n_step", [1, 3])
-def test_what_the_loop_stores_is_what_the_env_gave_across_a_stop_mid_episode(tmp_path, n_step):
+@pytest.mark.parametrize("overrides", paths.cases(paths.LOOP))
+def test_what_the_loop_stores_is_what_the_env_gave_across_a_stop_mid_episode(tmp_path, overrides):
     """train.frames=300 stops 100 frames into the second episode (last.pt written
-    mid-episode); the resumed run starts a new episode. No stored transition joins two."""
-    overrides = [*SMALL, f"buffer.n_step={n_step}"]
+    mid-episode); the resumed run starts a new episode. No stored transition joins two. On
+    each path of tests/paths.py's matrix: each replay, and the presets that change what a
+    step is (tuned: 2 frames an agent step) and what the noise and the n-step sum are."""
+    run = paths.over([*SMALL, "eval.every=1000"], overrides)  # evaluations: not this test's
+    cfg = compose(run)
+    repeat = int(cfg.env.action_repeat)
     episodes: list = []
-    resumed = stopped_mid_episode_then_resumed(overrides, tmp_path, 300, 500, episodes)
-    assert [len(e["steps"]) for e in episodes] == [200, 100, 200]
+    resumed = stopped_mid_episode_then_resumed(run, tmp_path, 300, 500, episodes)
+    steps = 200 // repeat  # Pendulum's 200-frame episodes, in agent steps
+    assert [len(e["steps"]) for e in episodes] == [steps, 300 // repeat - steps, 200 // repeat]
     buffer = resumed.collector.buffer
-    assert len(buffer) == 500
-    check_stored_is_what_the_env_gave(buffer, episodes, n_step)
-    actions = buffer.action[:500]
+    assert len(buffer) == 500 // repeat
+    check_stored_is_what_the_env_gave(buffer, episodes, int(cfg.buffer.n_step))
+    actions = buffer.action[: len(buffer)]
     assert np.abs(actions).max() == 1.0 and (np.abs(actions) == 1.0).mean() > 0.05  # clipped, not dropped
 
 
@@ -165,28 +176,57 @@ def test_each_episode_starts_its_exploration_afresh(tmp_path):
     np.testing.assert_array_equal(noise.x, np.full(1, noise.mu))
 
 
-def test_evaluation_is_the_deterministic_policy_on_an_env_seeded_apart(tmp_path):
+@pytest.mark.parametrize("overrides", paths.cases(paths.EVAL))
+def test_evaluation_is_the_deterministic_policy_on_an_env_seeded_apart(tmp_path, overrides):
     """An evaluation is the mean return of eval.episodes episodes of mu(s), without noise,
-    on the eval env (seed + 10000), and best.pt is the best evaluation's agent."""
+    on the eval env (seed + 10000), the video's episode among them; with eval.q_stride the
+    critic's estimates of each of those episodes go to q.csv.gz; best.pt is the best
+    evaluation's agent. On each path of tests/paths.py's matrix: the video off and on, the
+    estimates off, TD3's two critics, pixels."""
     from ddpg_cli.envs import env_rng_state, set_env_rng_state
+    from ddpg_cli.metrics import Metrics
+    from ddpg_cli.q_estimates import read_rows
     from ddpg_cli.rollout import run_episodes
 
-    cfg = compose([*SMALL, "eval.episodes=3", "train.frames=300"])
+    cfg = compose(paths.over([*SMALL, "eval.episodes=3", "train.frames=300"], overrides))
     trainer = Trainer(cfg, tmp_path)
     evaluator = trainer.evaluator
     train_obs = trainer.collector.env.reset()[0]
     saved = env_rng_state(evaluator.env)
     assert not np.array_equal(evaluator.env.reset()[0], train_obs)
     set_env_rng_state(evaluator.env, saved)
-    value = evaluator.evaluate(0, None)
+    (tmp_path / "first").mkdir()  # the metrics of this evaluation, apart from the run's
+    value = evaluator.evaluate(0, Metrics(tmp_path / "first", cfg.logger))
     set_env_rng_state(evaluator.env, saved)
-    assert value == pytest.approx(float(np.mean(run_episodes(trainer.agent.act, evaluator.env, 3))))
+    n = int(cfg.eval.episodes)
+    episodes = run_episodes(trainer.agent.act, evaluator.env, n)
+    assert value == pytest.approx(float(np.mean(episodes)))
+    stride = int(cfg.eval.q_stride)
+    recorded_episodes = {row["episode"] for row in read_rows(tmp_path)}
+    assert recorded_episodes == (set(range(n)) if stride else set())
+    (tmp_path / "q.csv.gz").unlink(missing_ok=True)
+    video = tmp_path / "videos" / "eval-0.mp4"
+    assert video.is_file() == bool(cfg.eval.video)
+    if cfg.eval.video:  # the first episode's frames: its reset and each of its steps
+        import imageio.v3 as iio
+
+        clip = iio.imread(video)
+        assert clip.shape[1:3] == (cfg.eval.video_size, cfg.eval.video_size) and len(clip) > 1
     trainer.run()
     rows = [r for r in csv.DictReader((tmp_path / "metrics.csv").open()) if r["kind"] == "eval"]
     returns = [float(r["return"]) for r in rows]
     best = torch.load(tmp_path / "checkpoints" / "best.pt", weights_only=True)
-    assert len(returns) == 3 and best["best_eval"] == pytest.approx(max(returns), rel=1e-5)
+    assert len(returns) == cfg.train.frames // cfg.eval.every
+    assert best["best_eval"] == pytest.approx(max(returns), rel=1e-5)
     assert best["step"] == int(rows[int(np.argmax(returns))]["frame"])
+    assert {int(r["episodes"]) for r in rows} == {n}
+    estimates = read_rows(tmp_path)
+    assert sorted({(r["frame"], r["episode"]) for r in estimates}) == (
+        [(float(r["frame"]), float(e)) for r in rows for e in range(n)] if stride else []
+    )
+    assert sorted(p.name for p in (tmp_path / "videos").glob("eval-*.mp4")) == (
+        sorted(["eval-0.mp4", *(f"eval-{r['frame']}.mp4" for r in rows)]) if cfg.eval.video else []
+    )
 
 
 def test_prioritized_replay_in_the_loop_learns_priorities_and_gives_new_ones_the_largest(tmp_path):

@@ -13,6 +13,7 @@ import pytest
 
 from ddpg_cli.runs import RunLock, what_a_sweep_job_finds
 from ddpg_cli.train import StopRequest, Trainer, ended_by, pass_on_preemption
+from tests import paths
 from tests.conftest import SMALL
 
 SWEEP = [*SMALL, "train.frames=600", "checkpoint.every=10000", "seed=1"]
@@ -100,25 +101,47 @@ def test_pass_on_preemption_hands_a_warning_to_the_handler_before_the_run(caught
     assert StopRequest.last is None
 
 
-def test_what_a_sweep_job_finds_in_its_directory(tmp_path):
+FINDS = {
+    "finds=nothing": "fresh",
+    "finds=done": "done",
+    "finds=done_without_checkpoints": "done",  # finished: never trained again
+    "finds=interrupted_with_checkpoints": "continue",
+    "finds=interrupted_before_its_first_checkpoint": "fresh",
+    "finds=a_member_without_its_checkpoint": "fresh",  # a population goes on only whole
+    "finds=failed": "fresh",
+    "finds=running_on_a_gone_process": "continue",  # crashed here: its process is gone
+    "finds=running_on_another_host": "continue",  # a requeue on another node: the same run
+    "finds=an_unreadable_status": "fresh",
+}
+"""What what_a_sweep_job_finds decides, from its docstring's definition, per matrix row."""
+
+
+@pytest.mark.parametrize("found", paths.cases(paths.SWEEP_JOB))
+def test_what_a_sweep_job_finds_in_its_directory(tmp_path, request, found):
+    """A sweep job's directory as a stop, a crash, a failure or a finished run leaves it (a
+    real status.json, real checkpoint files; a population's members each a directory), and
+    what the job does with it: `continue` where every run it trains has its last.pt and the
+    run stopped before its end, `done` where it finished, else `fresh`."""
+    import socket
+
     from ddpg_cli.runs import write_status
 
-    def finds(status: str | None, checkpoint: bool) -> str:
-        d = tmp_path / f"{status}-{checkpoint}"
+    status, checkpoints = found
+    members = [tmp_path / "seed=0", tmp_path / "seed=1"]
+    for d in members:
         (d / "checkpoints").mkdir(parents=True)
-        if status:
-            write_status(d, status, frames=400)
-        if checkpoint:
-            (d / "checkpoints" / "last.pt").write_bytes(b"x")
-        return what_a_sweep_job_finds(d, [d])[0]
-
-    assert finds(None, False) == "fresh"
-    assert finds("interrupted", True) == "continue"
-    assert finds("interrupted", False) == "fresh"  # stopped before its first checkpoint
-    assert finds("running", True) == "continue"  # its process is gone: crashed, or elsewhere
-    assert finds("failed", True) == "fresh"
-    assert finds("done", True) == "done"
-    assert finds("done", False) == "done"
+    for d in members[: {"no": 0, "one": 1, "yes": 2}[checkpoints]]:
+        (d / "checkpoints" / "last.pt").write_bytes(b"x")
+    if status in ("done", "interrupted", "failed"):
+        write_status(tmp_path, status, frames=400)
+    elif status.startswith("running"):
+        host = socket.gethostname() if status == "running-gone" else "another-node"
+        pid = 2**22 + 7  # above Linux's largest pid (2^22): no process has it
+        (tmp_path / "status.json").write_text(json.dumps({"status": "running", "host": host, "pid": pid}))
+    elif status == "garbled":
+        (tmp_path / "status.json").write_text('{"status": "runn')
+    row = request.node.callspec.id
+    assert what_a_sweep_job_finds(tmp_path, members)[0] == FINDS[row]
 
 
 def test_an_exit_before_the_loop_is_an_interruption_not_a_failure():

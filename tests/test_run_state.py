@@ -15,6 +15,7 @@ from ddpg_cli.agent.replay import FrameReplayBuffer
 from ddpg_cli.q_estimates import read_rows
 from ddpg_cli.runs import replay_lost_at
 from ddpg_cli.train import Trainer
+from tests import paths
 from tests.conftest import REPO, compose, curve
 
 RUN = [
@@ -60,6 +61,10 @@ def assert_same(a, b, path="state") -> None:
         assert a == b or (a != a and b != b), f"{path}: {a!r} != {b!r}"
 
 
+GLOBAL = ("torch", "numpy", "python")
+"""The process's random streams in `draws` (the others are a run's own)."""
+
+
 def draws(trainer: Trainer) -> dict:
     """What a run draws next from every random source it owns or shares."""
     c = trainer.collector
@@ -102,17 +107,37 @@ def test_every_piece_of_state_is_listed_saved_and_restored(tmp_path):
     assert_same(want_draws, draws(restored), "draws")
 
 
-def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted_run(tmp_path):
+KILLED = [
+    "env=pendulum",
+    "network.hidden_sizes=[32,32]",
+    "agent.warmup_frames=100",
+    "eval.every=200",
+    "eval.episodes=1",
+    "checkpoint.every=200",
+    "logger.progress=false",
+    "logger.tensorboard=false",
+    "train.frames=400",
+]
+
+
+@pytest.mark.parametrize("overrides", paths.cases(paths.RESUME))
+def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted_run(tmp_path, overrides):
     """A run killed at frame 400 before its final checkpoint, so that its last is from frame
-    200 (an episode end), resumed to 400: the rows it logged after that are redone, and metrics.csv, the
-    agent and the replay are those of the run that never stopped (uniform replay: PER's beta
-    anneals over train.frames, which the first part's differs in)."""
+    200 (an episode end), resumed to 400: the rows it logged after that are redone, and
+    metrics.csv, the critic's estimates, the agent, the replay and every random source's
+    state are those of the run that never stopped. On each path of tests/paths.py's matrix:
+    the presets (TD3's draw target noise from torch's stream on every update, td3_obs_norm
+    keeps running statistics), the replays, the variants without target networks or batch
+    norm, pixels."""
     for name in ("whole", "cut"):
         (tmp_path / name).mkdir()
-    run = [*RUN, "buffer=uniform"]
-    whole = Trainer(compose([*run, "train.frames=400"]), tmp_path / "whole")
+    run = paths.over(KILLED, overrides)
+    cfg = compose(run)
+    whole = Trainer(cfg, tmp_path / "whole")
     whole.run()
-    killed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
+    # torch's, numpy's and python's streams are the process's: read each run's as it ends
+    whole_state = whole.checkpoints.state()
+    killed = Trainer(compose(run), tmp_path / "cut")
     save_last = killed.checkpoints.save_last
 
     def until_300(frame, mid_episode, stopping=False):
@@ -123,28 +148,84 @@ def test_a_run_killed_after_its_last_checkpoint_and_resumed_is_the_uninterrupted
     killed.checkpoints.save_last = until_300  # type: ignore[method-assign]
     with pytest.raises(KeyboardInterrupt):
         killed.run()
-    assert torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)["step"] == 200
-    resumed = Trainer(compose([*run, "train.frames=400"]), tmp_path / "cut")
+    last = torch.load(tmp_path / "cut" / "checkpoints" / "last.pt", weights_only=True)
+    assert last["step"] == 200 and not last["mid_episode"]
+    assert max(int(r[0]) for r in curve(tmp_path / "cut")) == 400  # logged after last.pt
+    resumed = Trainer(compose(run), tmp_path / "cut")
     resumed.run(resume=True)
+    state = [whole_state, resumed.checkpoints.state()]
 
     assert curve(tmp_path / "cut") == curve(tmp_path / "whole")
-    assert len(curve(tmp_path / "whole")) == 6  # 2 episodes, 4 evals
+    evals = [r for r in curve(tmp_path / "whole") if r[1] == "eval"]
+    assert len(evals) == 2 and len(curve(tmp_path / "whole")) > 2  # 2 evals and the episodes
     # the critic's estimates of the evaluations after 200 were redone, not written twice
     assert read_rows(tmp_path / "cut") == read_rows(tmp_path / "whole") != []
-    state = [t.checkpoints.state() for t in (whole, resumed)]
     for s in state:
         s.pop("wall_time")
     assert_same(*state)
     assert_same(whole.collector.buffer.state_arrays(), resumed.collector.buffer.state_arrays(), "buffer")
-    # each (re)start records what it ran on: this checkout's commit, the CPU, the versions
+    own = [{k: v for k, v in draws(t).items() if k not in GLOBAL} for t in (whole, resumed)]
+    assert_same(*own, "draws")
+    # each (re)start records what it ran on and what it restored of the replay
     entries = json.loads((tmp_path / "cut" / "provenance.json").read_text())
     assert [e["from_frame"] for e in entries] == [0, 200]
-    had = len(whole.collector.buffer) - 200  # pendulum's 200-frame episodes: 200 at the cut
-    assert entries[1]["replay_restored"] == entries[1]["replay_had"] == had + 200 - 200 == 200
+    assert entries[1]["replay_restored"] == entries[1]["replay_had"] == last["replay_size"] > 0
     assert entries[1]["replay_lost"] is False
+
+
+@pytest.mark.parametrize("tree", paths.cases(paths.PROVENANCE))
+def test_provenance_records_the_source_as_git_sees_it(tmp_path, monkeypatch, tree):
+    """source_commit on a real git tree: HEAD's commit, and dirty exactly when a tracked
+    file differs from it (an untracked file leaves it clean); (None, None) outside git."""
+    from ddpg_cli.runs import source_commit
+
+    (kind,) = tree
+    repo = tmp_path / "src"
+    repo.mkdir()
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path))  # no repository above it
+    (repo / "a.py").write_text("x = 1\n")
+    if kind == "none":
+        assert source_commit(repo) == (None, None)
+        return
+
+    def git(*args: str) -> str:
+        env = {"GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t"}
+        env |= {"GIT_COMMITTER_EMAIL": "t@t", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+        out = subprocess.run(["git", *args], cwd=repo, env=env, capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+
+    git("init", "-q")
+    git("add", "a.py")
+    git("commit", "-q", "-m", "one")
+    if kind == "dirty":
+        (repo / "a.py").write_text("x = 2\n")
+    if kind == "untracked":
+        (repo / "b.py").write_text("y = 1\n")
+    assert source_commit(repo) == (git("rev-parse", "HEAD"), kind == "dirty")
+
+
+def test_a_resumes_provenance_entry_replaces_those_of_what_it_redoes(tmp_path):
+    """provenance.json: an entry per (re)start, from its frame on; a resume from an earlier
+    checkpoint drops the entries of the starts it redoes (their frames are run again)."""
+    from ddpg_cli.runs import read_provenance, record_provenance
+
+    record_provenance(tmp_path, 0)
+    record_provenance(tmp_path, 400, {"replay_restored": 400, "replay_had": 400, "replay_lost": False})
+    record_provenance(tmp_path, 800)
+    record_provenance(tmp_path, 400, {"replay_restored": 0, "replay_had": 400, "replay_lost": True})
+    entries = read_provenance(tmp_path)
+    assert [(e["from_frame"], e.get("replay_lost")) for e in entries] == [(0, None), (400, True)]
+    assert replay_lost_at(tmp_path) == [400]
+
+
+def test_provenance_names_this_checkout_the_cpu_and_the_versions(tmp_path):
+    """A run's provenance.json entry: this checkout's commit, the CPU, torch's instruction
+    set and the versions."""
+    Trainer(compose([*KILLED, "train.frames=100", "eval.every=1000"]), tmp_path).run()
+    entries = json.loads((tmp_path / "provenance.json").read_text())
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True)
     commit = head.stdout.strip() if (REPO / ".git").exists() and head.returncode == 0 else None
-    assert {e["commit"] for e in entries} == {commit}
+    assert [e["commit"] for e in entries] == [commit]
     assert all(e["cpu"] and e["versions"]["torch"] == torch.__version__ for e in entries)
     assert {e["cpu_capability"] for e in entries} == {torch.backends.cpu.get_cpu_capability()}
 
