@@ -372,6 +372,17 @@ MUTANTS = {
         "return lambda value: (value - rand) / (r_max - rand)",
         "return lambda value: value / r_max",
     ),
+    "the joint pass runs (s, a) apart from (s', a')": (
+        "ddpg_cli/agent/update.py",
+        "q, next_q = q_both[..., :n], q_both[..., n:].detach()",
+        "q, next_q = self.nets.critic(obs, action), q_both[..., n:].detach()",
+    ),
+    "the joint pass bootstraps from the online critic with target networks": (
+        "ddpg_cli/agent/update.py",
+        "        if critic_t is not self.nets.critic:\n            with torch.no_grad():\n"
+        "                next_q = critic_t(",
+        "        if False:\n            with torch.no_grad():\n                next_q = critic_t(",
+    ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",
         "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",

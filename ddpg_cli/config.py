@@ -73,6 +73,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("agent.target_noise>0", agent.target_noise > 0),
             ("agent.actor_delay>1", agent.actor_delay > 1),
             ("network.critic_action_layer=1", network.critic_action_layer == 1),
+            ("agent.bootstrap_bn=joint", agent.bootstrap_bn == BootstrapBN.joint),
         )
         if on
     ]
@@ -143,6 +144,7 @@ class Precision(StrEnum):
 class BootstrapBN(StrEnum):
     train = "train"
     eval = "eval"
+    joint = "joint"
 
 
 class PixelObs(StrEnum):
@@ -259,7 +261,11 @@ class AgentConfig:
     """With batch norm, how the Bellman target's networks normalise: `train` (the
     statistics of the batch of s', as every network of the update does) or `eval` (their
     running statistics, as when acting; the target networks' running statistics then
-    follow the online ones by the soft update, like their weights)."""
+    follow the online ones by the soft update, like their weights), or `joint` (CrossQ's,
+    Bhatt et al. 2024: (s, a) and (s', a') through the critic as one batch in training mode,
+    so both halves are normalised by the same statistics; Q(s', a') is that pass's second
+    half, detached, or with target networks the target critic's on the same joint batch,
+    as XQC runs it; agent.update=autograd or compiled only)."""
 
     def __post_init__(self) -> None:
         check_range("agent.critics", self.critics, low=1)

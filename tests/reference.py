@@ -17,7 +17,10 @@ none) and importance weights w (1 when none):
       parameter of every target network
 
 Without target networks mu' and Q' are the online mu and Q. Every network runs in training
-mode (batch norm with the batch's statistics). Decayed critic parameters: with `hidden_weights`,
+mode (batch norm with the batch's statistics). With `joint` (CrossQ, Bhatt et al. 2024) the
+critic sees [(s, a); (s', a')] as one batch: Q(s, a) is the first half of that pass, and
+Q'(s', a') its second half without gradient, or with target networks the second half of the
+target critic's pass over the same joint batch. Decayed critic parameters: with `hidden_weights`,
 the weight matrix of every linear layer but each critic's last; `weights`, every linear
 layer's weight; `all`, every parameter.
 """
@@ -65,6 +68,7 @@ class Reference:
         delay=1,
         penalty=0.0,
         huber=0.0,
+        joint=False,
     ):
         self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
         self.targets = actor_target is not None
@@ -89,6 +93,7 @@ class Reference:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
         self.steps = 0
         self.huber = huber
+        self.joint = joint
 
     def loss(self, d):
         """d^2, or Huber's (times 2) beyond the threshold: 2 h |d| - h^2."""
@@ -103,11 +108,27 @@ class Reference:
             if self.target_noise > 0:
                 eps = torch.randn(next_a.shape) * self.target_noise
                 next_a = (next_a + eps.clamp(-self.noise_clip, self.noise_clip)).clamp(-1.0, 1.0)
-            next_q = torch.stack([q(next_obs, next_a) for q in _heads(self.critic_t)]).min(dim=0).values
+        n = len(reward)
+        if self.joint:
+            s2, a2 = torch.cat([obs, next_obs]), torch.cat([action, next_a])
+            both = [q(s2, a2) for q in _heads(self.critic)]
+            q_sa = [b[:n] for b in both]
+            with torch.no_grad():
+                if self.targets:  # the target critic's own pass over the joint batch
+                    nxt = [q(s2, a2)[n:] for q in _heads(self.critic_t)]
+                else:  # the same pass's second half
+                    nxt = [b[n:] for b in both]
+                next_q = torch.stack(nxt).min(dim=0).values
+        else:
+            q_sa = None
+            with torch.no_grad():
+                next_q = torch.stack([q(next_obs, next_a) for q in _heads(self.critic_t)]).min(dim=0).values
+        with torch.no_grad():
             g = self.gamma if discount is None else discount
-            y = self.reward_scale * reward + g * (1.0 - terminated) * next_q
+            y = self.reward_scale * reward + g * (1.0 - terminated) * next_q.detach()
         w = torch.ones_like(reward) if weights is None else weights
-        critic_loss = sum((w * self.loss(q(obs, action) - y)).mean() for q in _heads(self.critic))
+        qs = q_sa if q_sa is not None else [q(obs, action) for q in _heads(self.critic)]
+        critic_loss = sum((w * self.loss(q - y)).mean() for q in qs)
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()

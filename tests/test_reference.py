@@ -33,6 +33,7 @@ def reference_for(agent, overrides) -> Reference:
         delay=a.actor_delay,
         penalty=a.actor_pre_tanh_penalty,
         huber=a.huber,
+        joint=str(a.bootstrap_bn) == "joint",
     )
 
 
@@ -86,7 +87,18 @@ CASES = {
         "agent.target_noise=0.5",
         "agent.target_noise_clip=0.3",
     ],
+    # CrossQ's joint pass with batch norm in the critic: without target networks (CrossQ) and
+    # with them (XQC's target critic on the joint batch); the autograd update only
+    "joint_dpg_bn": ["variant=dpg_bn", "network.bn_scope=all", "agent.bootstrap_bn=joint"],
+    "joint_target_bn": ["variant=target_bn", "network.bn_scope=critic", "agent.bootstrap_bn=joint"],
+    "joint_td3": [
+        "preset=td3",
+        "network.batch_norm=true",
+        "network.bn_scope=critic",
+        "agent.bootstrap_bn=joint",
+    ],
 }
+JOINT = {c for c in CASES if c.startswith("joint")}
 
 
 # make test-fast runs the default engine (fused) on the cases whose rules differ most, with
@@ -94,6 +106,7 @@ CASES = {
 FAST = {("fused", c, "n_step_weighted") for c in ("target_bn", "dpg", "td3", "td3_delay3_noise")}
 FAST |= {("fused", "td3_huber", "n_step_weighted"), ("autograd", "td3_huber", "n_step_weighted")}
 FAST |= {("autograd", "td3", "n_step_weighted"), ("fused", "decay_all_reward_scale", "n_step_weighted")}
+FAST |= {("autograd", c, "n_step_weighted") for c in ("joint_dpg_bn", "joint_target_bn", "joint_td3")}
 
 
 def _tiered(update: str, case: str, extras: str):
@@ -103,7 +116,13 @@ def _tiered(update: str, case: str, extras: str):
 
 @pytest.mark.parametrize(
     ("update", "case", "extras"),
-    [_tiered(u, c, e) for u in ("autograd", "fused") for c in CASES for e in ("plain", "n_step_weighted")],
+    [
+        _tiered(u, c, e)
+        for u in ("autograd", "fused")
+        for c in CASES
+        for e in ("plain", "n_step_weighted")
+        if not (u == "fused" and c in JOINT)  # the fused update refuses it (test below)
+    ],
 )
 def test_every_update_computes_the_reference(update, case, extras):
     # tau 0.1 without LayerNorm carries float32 rounding furthest: 4.8e-5 in 23 of the actor's
@@ -170,3 +189,24 @@ def test_a_population_computes_the_reference_for_each_member(case):
     for agent, ref in zip(members, refs, strict=True):
         # batch norm in the actor carries float32 rounding further: 2.6e-5 seen after 24 updates
         assert_same_networks(agent, ref, atol=5e-5 if "bn" in case else 2e-5)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["agent.update=fused"], "runs in agent.update=autograd or compiled"),
+        (["agent.update=autograd", "variant=pixels", "env=cartpole_balance"], "network.kind=mlp"),
+    ],
+)
+def test_the_joint_pass_is_refused_where_it_cannot_run_in_one_line(args, message):
+    from ddpg_cli.errors import UserError
+
+    with pytest.raises(UserError, match=message):
+        agent_for("variant=dpg_bn", "network.bn_scope=all", "agent.bootstrap_bn=joint", *args)
+
+
+def test_a_population_refuses_the_joint_pass():
+    from ddpg_cli.config import stacked_unsupported
+
+    cfg = typed(compose(["variant=dpg_bn", "network.bn_scope=all", "agent.bootstrap_bn=joint"]))
+    assert stacked_unsupported(cfg.agent, cfg.network) == ["agent.bootstrap_bn=joint"]

@@ -76,6 +76,12 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
         raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
     kind = str(value)
     check_update(kind, str(net_cfg.kind))
+    if str(agent_cfg.bootstrap_bn) == "joint" and (kind == "fused" or str(net_cfg.kind) != "mlp"):
+        raise UserError(
+            f"agent.bootstrap_bn=joint (one pass of s and s' through the critic) runs in "
+            f"agent.update=autograd or compiled with network.kind=mlp, not update={kind} "
+            f"with network.kind={net_cfg.kind}"
+        )
     return kind
 
 
@@ -327,10 +333,33 @@ class AutogradUpdate:
         mu = torch.tanh(pre) if pre is not None else actor(obs)
         return q_of(obs, mu), pre
 
+    def joint_q_and_target(self, obs, action, reward, next_obs, terminated, discount=None):
+        """agent.bootstrap_bn=joint: Q(s, a) and the Bellman target from one training-mode pass
+        of [(s, a); (s', a')] through the critic, so that batch norm normalises both halves
+        with the same statistics. Q(s', a') is its second half, detached; with target networks
+        the target critic's second half of the same joint batch (in training mode too)."""
+        actor_t, critic_t = self.nets.bootstrap()
+        with torch.no_grad():
+            next_a = rules.target_action(actor_t(next_obs), self.s.target_noise, self.s.target_noise_clip)
+        n = obs.shape[0]
+        both_obs, both_a = torch.cat([obs, next_obs]), torch.cat([action, next_a])
+        q_both = self.nets.critic(both_obs, both_a)  # (2 batch,), or (critics, 2 batch)
+        q, next_q = q_both[..., :n], q_both[..., n:].detach()
+        if critic_t is not self.nets.critic:
+            with torch.no_grad():
+                next_q = critic_t(both_obs, both_a)[..., n:]
+        if next_q.dim() == 2:  # several critics: clipped double Q
+            next_q = rules.clipped_min(next_q)
+        y = rules.bellman_target(reward, next_q, terminated, discount, self.s.gamma, self.s.reward_scale)
+        return q, y.detach()
+
     def critic_step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
         """One Adam step of the critic(s) on the Bellman target; returns the TD errors."""
-        y = self.bellman_target(reward, next_obs, terminated, discount)
-        q = self.critic_q(obs, action)  # (batch,), or (critics, batch)
+        if self.s.bootstrap_bn == "joint":
+            q, y = self.joint_q_and_target(obs, action, reward, next_obs, terminated, discount)
+        else:
+            y = self.bellman_target(reward, next_obs, terminated, discount)
+            q = self.critic_q(obs, action)  # (batch,), or (critics, batch)
         critic_loss = rules.critic_loss(q, y, weights, self.s.huber)  # each critic learns y
         td_error = ((q[0] if q.dim() == 2 else q) - y).detach()
         self.critic_opt.zero_grad()
