@@ -383,6 +383,11 @@ MUTANTS = {
         "                next_q = critic_t(",
         "        if False:\n            with torch.no_grad():\n                next_q = critic_t(",
     ),
+    "the learning rate decays to lr_decay of itself at half of training": (
+        "ddpg_cli/agent/update.py",
+        "scale = 1.0 - (1.0 - self.s.lr_decay) * min(max(progress, 0.0), 1.0)",
+        "scale = 1.0 - (1.0 - self.s.lr_decay) * min(max(2 * progress, 0.0), 1.0)",
+    ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",
         "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",

@@ -74,6 +74,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("agent.actor_delay>1", agent.actor_delay > 1),
             ("network.critic_action_layer=1", network.critic_action_layer == 1),
             ("agent.bootstrap_bn=joint", agent.bootstrap_bn == BootstrapBN.joint),
+            ("agent.lr_decay<1", agent.lr_decay < 1),
         )
         if on
     ]
@@ -266,9 +267,14 @@ class AgentConfig:
     so both halves are normalised by the same statistics; Q(s', a') is that pass's second
     half, detached, or with target networks the target critic's on the same joint batch,
     as XQC runs it; agent.update=autograd or compiled only)."""
+    lr_decay: float = 1.0
+    """Both learning rates fall linearly over training, from actor_lr and critic_lr at frame 0
+    to this fraction of them at train.frames: lr(f) = lr (1 - (1 - lr_decay) f / train.frames)
+    (XQC's: 0.1, 3e-4 to 3e-5). 1: constant (the paper's). agent.update=autograd only."""
 
     def __post_init__(self) -> None:
         check_range("agent.critics", self.critics, low=1)
+        check_range("agent.lr_decay", self.lr_decay, low=0, high=1)
         check_range("agent.target_noise", self.target_noise, low=0)
         check_range("agent.target_noise_clip", self.target_noise_clip, low=0, low_open=True)
         check_range("agent.actor_delay", self.actor_delay, low=1)

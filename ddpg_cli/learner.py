@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any, cast
 
 import torch
 
@@ -35,6 +36,7 @@ class Learner:
         self.batch_size = int(cfg.agent.batch_size)
         self.updates_per_step = int(cfg.agent.updates_per_step)
         self.can_update_after = max(int(cfg.agent.warmup_frames), self.batch_size)
+        self.lr_decay = float(cfg.agent.lr_decay) != 1.0  # the autograd update's schedule
         self.graphed = self._graphed_step() if cfg.agent.cudagraphs else None
         # the first update's time is reported: it includes torch.compile's
         self._compile_pending = agent.update_kind == "compiled"
@@ -61,6 +63,8 @@ class Learner:
     def update(self, progress: float) -> torch.Tensor:
         """One update on a fresh batch; returns the agent's STATS tensor. `progress` in
         [0, 1] anneals PER's beta."""
+        if self.lr_decay:  # the rates for this frame (autograd only, so never graphed)
+            cast(Any, self.agent.updater).schedule(progress)
         if self.graphed is not None:
             return self.graphed()
         if self.device_replay:

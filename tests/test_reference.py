@@ -210,3 +210,55 @@ def test_a_population_refuses_the_joint_pass():
 
     cfg = typed(compose(["variant=dpg_bn", "network.bn_scope=all", "agent.bootstrap_bn=joint"]))
     assert stacked_unsupported(cfg.agent, cfg.network) == ["agent.bootstrap_bn=joint"]
+
+
+def test_the_learning_rate_decay_is_the_linear_schedule_of_its_definition():
+    """agent.lr_decay=0.1 (XQC's 3e-4 -> 3e-5): at progress p each Adam step uses
+    lr (1 - 0.9 p), actor and critic alike; the reference, given those rates by hand, ends
+    on the same networks. Refused where it cannot run."""
+    from ddpg_cli.errors import UserError
+
+    overrides = ["variant=target_bn", "agent.update=autograd", "agent.lr_decay=0.1", "agent.tau=0.05"]
+    agent = agent_for(*overrides)
+    ref = reference_for(agent, overrides)
+    a = typed(compose(overrides)).agent
+    keys = ("obs", "action", "reward", "next_obs", "terminated")
+    for i in range(UPDATES):
+        p = i / (UPDATES - 1)
+        agent.updater.schedule(p)
+        for opt, lr in ((ref.actor_opt, a.actor_lr), (ref.critic_opt, a.critic_lr)):
+            for group in opt.param_groups:
+                group["lr"] = lr * (1 - 0.9 * p)
+        b = batch(i, n_step=True, weighted=False)
+        agent.update(b)
+        ref.update(*(b[k] for k in keys), discount=b["discount"])
+    assert agent.updater.critic_opt.opt.param_groups[0]["lr"] == pytest.approx(a.critic_lr * 0.1)
+    assert_same_networks(agent, ref, atol=2e-5)
+    with pytest.raises(UserError, match="agent.update=autograd, not fused"):
+        agent_for("agent.lr_decay=0.1", "agent.update=fused")
+
+
+def test_a_run_decays_its_learning_rates_with_its_frames(tmp_path):
+    """In a run the schedule follows frame / train.frames: the last update's rate is the one
+    its frame gives."""
+    from ddpg_cli.train import Trainer
+
+    cfg = compose(
+        [
+            "env=pendulum",
+            "network.hidden_sizes=[16,16]",
+            "agent.update=autograd",
+            "agent.lr_decay=0.25",
+            "agent.warmup_frames=100",
+            "train.frames=300",
+            "eval.every=1000",
+            "eval.episodes=1",
+            "logger.progress=false",
+            "logger.tensorboard=false",
+        ]
+    )
+    trainer = Trainer(cfg, tmp_path)
+    trainer.run()
+    last = 300 / 300  # the last update follows the step that reaches frame 300
+    lr = trainer.agent.updater.actor_opt.opt.param_groups[0]["lr"]
+    assert lr == pytest.approx(cfg.agent.actor_lr * (1 - 0.75 * last))

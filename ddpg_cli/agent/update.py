@@ -82,6 +82,10 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
             f"agent.update=autograd or compiled with network.kind=mlp, not update={kind} "
             f"with network.kind={net_cfg.kind}"
         )
+    if float(agent_cfg.lr_decay) != 1.0 and kind != "autograd":
+        raise UserError(
+            f"agent.lr_decay<1 (a learning-rate schedule) runs in agent.update=autograd, not {kind}"
+        )
     return kind
 
 
@@ -155,6 +159,7 @@ class Settings:
     huber: float = 0.0
     bootstrap_bn: str = "train"
     precision: str = "fp32"
+    lr_decay: float = 1.0
 
     @classmethod
     def of(cls, agent_cfg: AgentConfig) -> Settings:
@@ -173,6 +178,7 @@ class Settings:
             huber=float(agent_cfg.huber),
             bootstrap_bn=str(agent_cfg.bootstrap_bn),
             precision=str(agent_cfg.precision),
+            lr_decay=float(agent_cfg.lr_decay),
         )
 
 
@@ -213,6 +219,10 @@ class TorchAdam:
 
     def zero_grad(self) -> None:
         self.opt.zero_grad(set_to_none=True)
+
+    def set_lr(self, lr: float) -> None:
+        for group in self.opt.param_groups:
+            group["lr"] = lr
 
     def step(self) -> None:
         self.opt.step()
@@ -287,6 +297,16 @@ class AutogradUpdate:
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return act_in_eval_mode(self.nets.actor, obs)
+
+    def schedule(self, progress: float) -> None:
+        """agent.lr_decay: both learning rates at `progress` (frame / train.frames) of training,
+        lr (1 - (1 - lr_decay) progress); read from the frame alone, so a resume goes on with
+        the rates the run had."""
+        if self.s.lr_decay == 1.0:
+            return
+        scale = 1.0 - (1.0 - self.s.lr_decay) * min(max(progress, 0.0), 1.0)
+        self.actor_opt.set_lr(self.s.actor_lr * scale)
+        self.critic_opt.set_lr(self.s.critic_lr * scale)
 
     def parameters_written(self) -> None:
         """Nothing to follow: the modules hold the parameters themselves."""

@@ -1,0 +1,143 @@
+"""What one update costs on one core, for the critics a CrossQ / XQC preset would use, beside
+the runner's best preset (td3_obs_norm) in the same run: microseconds per update (medians of
+alternating blocks), the multiply-adds of the networks' forward passes per update, and what
+100k frames at one update per frame would take (XQC's budget and ratio).
+
+    .venv/bin/python bench/critic_cost.py [--rounds 5] [--updates 40] [--out FILE]
+
+Rows (autograd update unless said; cheetah_run's 17-dim states, 6-dim actions):
+- td3_obs_norm: the runner's best (256x256, two critics, batch 100, fused update);
+- the same with agent.update=autograd, so the next rows' ratio is against the same engine;
+- joint (CrossQ's pass): td3_obs_norm's networks with batch norm in the critic, s and s'
+  in one batch, no target networks;
+- XQC's sizes, joint: 4 x 512 hidden layers (actor and critic alike here: XQC's actor is
+  4 x 256), two critics, batch 256, the target critic on the joint batch.
+Only what exists is timed: weight normalisation, batch renormalisation and the categorical
+critic are not built yet, so the XQC row is the joint pass at XQC's sizes, a lower bound on
+XQC's own cost. Prints a table and writes bench/results/critic_cost.json (with the CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from machine import versions
+
+ROOT = Path(__file__).resolve().parent.parent
+OBS, ACT = 17, 6  # cheetah_run
+BASE = ["preset=td3_obs_norm", "env=cheetah_run"]
+JOINT = [
+    "network.batch_norm=true",
+    "network.bn_scope=critic",
+    "agent.bootstrap_bn=joint",
+    "agent.update=autograd",
+]
+CASES = {
+    "td3_obs_norm (fused)": BASE,
+    "td3_obs_norm (autograd)": [*BASE, "agent.update=autograd"],
+    "joint pass, no targets (CrossQ)": [*BASE, *JOINT, "variant=dpg_bn", "network.obs_norm=false"],
+    "joint pass at XQC's sizes, targets": [
+        *BASE,
+        *JOINT,
+        "variant=target_bn",
+        "network.obs_norm=false",
+        "network.hidden_sizes=[512,512,512,512]",
+        "agent.batch_size=256",
+    ],
+}
+
+
+def agent_of(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    from ddpg_cli.agent.ddpg import DDPG
+    from ddpg_cli.cli import conf_dir
+    from ddpg_cli.config import register, typed
+
+    register()
+    with initialize_config_dir(config_dir=conf_dir(), version_base="1.3"):
+        cfg = typed(compose(config_name="train", overrides=overrides))
+    torch.manual_seed(0)
+    return cfg, DDPG(cfg.agent, cfg.network, (OBS,), ACT, torch.device("cpu"))
+
+
+def macs_per_update(cfg) -> int:
+    """Multiply-adds of the forward passes one update makes (the backward costs about twice
+    as much again): each critic on the batch (twice the rows in the joint pass) and the
+    target's, the actor on s' and, every actor_delay updates, on s with the critic."""
+    hidden = list(cfg.network.hidden_sizes)
+    n, critics = int(cfg.agent.batch_size), int(cfg.agent.critics)
+
+    def mlp(inputs: int, out: int) -> int:
+        sizes = [inputs, *hidden, out]
+        return sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
+
+    critic, actor = mlp(OBS + ACT, 1), mlp(OBS, ACT)
+    joint = str(cfg.agent.bootstrap_bn) == "joint"
+    rows = 2 * n if joint else n
+    targets = bool(cfg.agent.target_networks)
+    per = critics * critic * rows  # the online critics
+    per += critics * critic * (rows if joint else n) * targets  # the target critics
+    per += actor * n  # mu'(s')
+    per += (actor + critic) * n / int(cfg.agent.actor_delay)  # the actor's step
+    return int(per)
+
+
+def measure(overrides: list[str], rounds: int, updates: int) -> dict:
+    cfg, agent = agent_of(overrides)
+    g = torch.Generator().manual_seed(0)
+    n = int(cfg.agent.batch_size)
+    batch = {
+        "obs": torch.randn(n, OBS, generator=g),
+        "action": torch.rand(n, ACT, generator=g) * 2 - 1,
+        "reward": torch.randn(n, generator=g),
+        "next_obs": torch.randn(n, OBS, generator=g),
+        "terminated": torch.zeros(n),
+        "discount": torch.full((n,), 0.99**3),
+    }
+    for _ in range(5):
+        agent.update(batch)
+    times = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(updates):
+            agent.update(batch)
+        times.append((time.perf_counter() - t0) / updates * 1e6)
+    return {"us_per_update": statistics.median(times), "macs": macs_per_update(cfg), "batch": n}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--updates", type=int, default=40)
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "critic_cost.json")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rows = {}
+    for _ in range(2):  # two passes over the cases, alternating; the median of both
+        for name, overrides in CASES.items():
+            r = measure(overrides, args.rounds, args.updates)
+            rows.setdefault(name, {"macs": r["macs"], "batch": r["batch"], "us": []})["us"].append(
+                r["us_per_update"]
+            )
+    peer = statistics.median(rows["td3_obs_norm (autograd)"]["us"])
+    print(f"one thread; {versions()['cpu']} ({versions()['cpu_capability']})")
+    print(f"{'update':40} {'batch':>5} {'MMAC':>8} {'us/update':>10} {'x autograd td3':>15} {'h / 100k':>9}")
+    out = {"machine": versions(), "rows": {}}
+    for name, r in rows.items():
+        us = statistics.median(r["us"])
+        hours = us * 1e5 / 1e6 / 3600
+        print(f"{name:40} {r['batch']:5d} {r['macs'] / 1e6:8.1f} {us:10.0f} {us / peer:15.2f} {hours:9.2f}")
+        out["rows"][name] = {**r, "us_per_update": us, "ratio": us / peer, "hours_per_100k_updates": hours}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
