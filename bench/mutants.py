@@ -388,6 +388,16 @@ MUTANTS = {
         "scale = 1.0 - (1.0 - self.s.lr_decay) * min(max(progress, 0.0), 1.0)",
         "scale = 1.0 - (1.0 - self.s.lr_decay) * min(max(2 * progress, 0.0), 1.0)",
     ),
+    "batch renorm's r not clipped": (
+        "ddpg_cli/agent/networks.py",
+        "r = (std / running_std).clamp(1.0 / self.R_MAX, self.R_MAX)",
+        "r = std / running_std",
+    ),
+    "batch renorm's warm-up never ends": (
+        "ddpg_cli/agent/networks.py",
+        "if int(self.num_batches_tracked) < self.warmup:",
+        "if True:",
+    ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",
         "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",

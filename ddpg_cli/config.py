@@ -75,6 +75,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("network.critic_action_layer=1", network.critic_action_layer == 1),
             ("agent.bootstrap_bn=joint", agent.bootstrap_bn == BootstrapBN.joint),
             ("agent.lr_decay<1", agent.lr_decay < 1),
+            ("network.batch_renorm", network.batch_renorm),
         )
         if on
     ]
@@ -328,6 +329,13 @@ class NetworkConfig:
     default 0.1; TensorFlow's batch_norm decay 0.999 is m = 0.001)."""
     bn_eps: float = 1e-5
     """Batch norm's epsilon, added to the variance (torch's default; TensorFlow's is 1e-3)."""
+    batch_renorm: bool = False
+    """mlp only: every batch norm layer is batch renormalisation instead (Ioffe 2017, CrossQ's
+    critic): in training the batch's statistics corrected towards the running ones (r and d,
+    clipped at 3 and 5), after `renorm_warmup` passes of plain batch norm. agent.update=autograd."""
+    renorm_warmup: int = 100000
+    """Training-mode passes of each layer with plain batch norm before the correction starts
+    (CrossQ's 100k)."""
     final_init: float = 3e-3
     """Final layers are initialised U[-final_init, final_init]."""
     filters: int = 32
@@ -364,6 +372,7 @@ class NetworkConfig:
         check_choice("network.critic_action_layer", str(self.critic_action_layer), ("1", "2"))
         check_range("network.bn_momentum", self.bn_momentum, low=0, high=1, low_open=True)
         check_range("network.bn_eps", self.bn_eps, low=0, low_open=True)
+        check_range("network.renorm_warmup", self.renorm_warmup, low=0)
         for key in ("width", "blocks", "actor_width", "actor_blocks", "expansion"):
             check_range(f"network.{key}", getattr(self, key), low=1)
         if self.kind != NetworkKind.simba and (len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1):

@@ -710,3 +710,61 @@ def test_an_actor_on_the_critics_encoder_is_restored_whole_from_a_checkpoint_for
     assert not np.allclose(fresh.act(obs), trained.act(obs))
     fresh.load_state_dict(trained.state_dict(), actor_only=True)
     np.testing.assert_array_equal(fresh.act(obs), trained.act(obs))
+
+
+def test_batch_renorm_is_its_definition_in_training_and_batch_norm_in_eval():
+    """One training pass of network.batch_renorm's layer against Ioffe's formulas by hand:
+    y = w ((x - m_B) / s_B r + d) + b with r = clip(s_B / s, 1/3, 3), d = clip((m_B - m) / s,
+    -5, 5) from the running statistics before the pass, r and d without gradient; plain
+    batch norm during the warm-up; the running statistics as batch norm's; eval mode as
+    batch norm's."""
+    from ddpg_cli.agent.networks import BatchRenorm1d
+
+    torch.manual_seed(0)
+    layer = BatchRenorm1d(3, warmup=1, momentum=0.2, eps=1e-3)
+    with torch.no_grad():
+        layer.weight.copy_(torch.tensor([1.5, -0.5, 2.0]))
+        layer.bias.copy_(torch.tensor([0.1, 0.2, -0.3]))
+    x = torch.randn(16, 3) * torch.tensor([0.5, 4.0, 1.0]) + torch.tensor([3.0, -1.0, 0.0])
+    plain = torch.nn.BatchNorm1d(3, momentum=0.2, eps=1e-3)
+    plain.load_state_dict(layer.state_dict())
+    torch.testing.assert_close(layer(x), plain(x))  # the warm-up pass: batch norm itself
+    torch.testing.assert_close(layer.running_var, plain.running_var)
+    m, v = layer.running_mean.clone(), layer.running_var.clone()
+    x = torch.randn(16, 3) * torch.tensor([2.0, 0.1, 1.0]) + torch.tensor([-2.0, 5.0, 0.0])
+    x.requires_grad_(True)
+    y = layer(x)
+    mb, sb = x.mean(0), torch.sqrt(x.var(0, unbiased=False) + 1e-3)
+    s = torch.sqrt(v + 1e-3)
+    r = (sb / s).clamp(1 / 3, 3).detach()
+    d = ((mb - m) / s).clamp(-5, 5).detach()
+    assert (r == 3).any() or (r == 1 / 3).any() or (d.abs() == 5).any()  # a clip is exercised
+    want = layer.weight * ((x - mb) / sb * r + d) + layer.bias
+    torch.testing.assert_close(y, want)
+    g = torch.randn(16, 3)
+    (grad,) = torch.autograd.grad(y, x, g, retain_graph=True)
+    (grad_want,) = torch.autograd.grad(want, x, g)
+    torch.testing.assert_close(grad, grad_want)
+    torch.testing.assert_close(layer.running_mean, m + 0.2 * (mb.detach() - m))
+    torch.testing.assert_close(layer.running_var, v + 0.2 * (x.detach().var(0, unbiased=True) - v))
+    layer.eval()
+    plain.load_state_dict(layer.state_dict())
+    plain.eval()
+    torch.testing.assert_close(layer(x), plain(x))
+
+
+def test_network_batch_renorm_replaces_every_batch_norm_layer_and_trains():
+    from ddpg_cli.agent.networks import BatchRenorm1d
+    from ddpg_cli.errors import UserError
+
+    agent = agent_for(
+        "variant=dpg_bn", "network.bn_scope=all", "network.batch_renorm=true", "agent.update=autograd"
+    )
+    for net in (agent.actor, agent.critic):
+        norms = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm1d)]
+        assert norms and all(type(m) is BatchRenorm1d for m in norms)
+    before = [p.clone() for p in agent.critic.parameters()]
+    agent.update(random_batch())
+    assert any(not torch.equal(a, b) for a, b in zip(before, agent.critic.parameters(), strict=True))
+    with pytest.raises(UserError, match="network.batch_renorm runs in agent.update=autograd"):
+        agent_for("variant=dpg_bn", "network.batch_renorm=true", "agent.update=fused")

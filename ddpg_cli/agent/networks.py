@@ -354,6 +354,57 @@ def decayed(critic: nn.Module, scope: str) -> list[bool]:
     return [scope == "all" or id(p) in chosen for p in critic.parameters()]
 
 
+class BatchRenorm1d(nn.BatchNorm1d):
+    """Batch renormalisation (Ioffe 2017), as CrossQ's critic uses it. In training, with the
+    batch's mean m_B and standard deviation s_B = sqrt(var_B + eps) and the running ones m and
+    s = sqrt(running_var + eps) (before this batch updates them):
+
+        y = weight * ((x - m_B) / s_B * r + d) + bias,
+        r = clip(s_B / s, 1 / r_max, r_max),  d = clip((m_B - m) / s, -d_max, d_max),
+
+    r and d without gradient; for the first `warmup` training passes r = 1 and d = 0 (plain
+    batch norm) while the running statistics settle. The running statistics follow the batch
+    as batch norm's do (rate `momentum`, the unbiased batch variance); in eval mode they
+    normalise, as batch norm's do. r_max 3 and d_max 5 (CrossQ's)."""
+
+    R_MAX, D_MAX = 3.0, 5.0
+
+    def __init__(self, num_features: int, warmup: int, momentum: float = 0.1, eps: float = 1e-5) -> None:
+        super().__init__(num_features, momentum=momentum, eps=eps)
+        self.warmup = int(warmup)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        assert self.running_mean is not None and self.running_var is not None
+        assert self.num_batches_tracked is not None
+        if not self.training:
+            return super().forward(x)
+        mean, var = x.mean(dim=0), x.var(dim=0, unbiased=False)
+        std = torch.sqrt(var + self.eps)
+        with torch.no_grad():
+            running_std = torch.sqrt(self.running_var + self.eps)
+            if int(self.num_batches_tracked) < self.warmup:
+                r, d = torch.ones_like(std), torch.zeros_like(mean)
+            else:
+                r = (std / running_std).clamp(1.0 / self.R_MAX, self.R_MAX)
+                d = ((mean - self.running_mean) / running_std).clamp(-self.D_MAX, self.D_MAX)
+            m = float(self.momentum if self.momentum is not None else 0.1)
+            self.running_mean.add_(m * (mean - self.running_mean))
+            self.running_var.add_(m * (x.var(dim=0, unbiased=True) - self.running_var))
+            self.num_batches_tracked.add_(1)
+        return ((x - mean) / std * r + d) * self.weight + self.bias
+
+
+def renorm_(module: nn.Module, warmup: int) -> None:
+    """Every BatchNorm1d inside `module` replaced by a BatchRenorm1d of the same size, rate and
+    epsilon (network.batch_renorm)."""
+    for name, child in module.named_children():
+        if type(child) is nn.BatchNorm1d:
+            momentum = float(child.momentum) if child.momentum is not None else 0.1
+            setattr(module, name, BatchRenorm1d(child.num_features, warmup, momentum, child.eps))
+        else:
+            renorm_(child, warmup)
+
+
 def configure_batch_norm_(module: nn.Module, momentum: float, eps: float) -> None:
     """Every batch norm layer of `module` with this running-statistics rate and epsilon."""
     for m in module.modules():
@@ -460,4 +511,6 @@ def build_networks(
         orthogonal_init_(critic)
     for module in (actor, critic):
         configure_batch_norm_(module, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
+        if net_cfg.batch_renorm:
+            renorm_(module, int(net_cfg.renorm_warmup))
     return actor, critic

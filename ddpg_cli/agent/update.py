@@ -82,6 +82,11 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
             f"agent.update=autograd or compiled with network.kind=mlp, not update={kind} "
             f"with network.kind={net_cfg.kind}"
         )
+    if net_cfg.batch_renorm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
+        raise UserError(
+            f"network.batch_renorm runs in agent.update=autograd with network.kind=mlp, not "
+            f"update={kind} with network.kind={net_cfg.kind}"
+        )
     if float(agent_cfg.lr_decay) != 1.0 and kind != "autograd":
         raise UserError(
             f"agent.lr_decay<1 (a learning-rate schedule) runs in agent.update=autograd, not {kind}"
