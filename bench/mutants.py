@@ -398,6 +398,16 @@ MUTANTS = {
         "if int(self.num_batches_tracked) < self.warmup:",
         "if True:",
     ),
+    "weight norm projects the rows only at the start": (
+        "ddpg_cli/agent/update.py",
+        "        if self._unit_rows:\n            project_rows_(self._unit_rows)\n",
+        "",
+    ),
+    "weight norm projects columns, not rows": (
+        "ddpg_cli/agent/networks.py",
+        "w.div_(w.norm(dim=1, keepdim=True).clamp_min(1e-12))",
+        "w.div_(w.norm(dim=0, keepdim=True).clamp_min(1e-12))",
+    ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",
         "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",

@@ -76,6 +76,8 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("agent.bootstrap_bn=joint", agent.bootstrap_bn == BootstrapBN.joint),
             ("agent.lr_decay<1", agent.lr_decay < 1),
             ("network.batch_renorm", network.batch_renorm),
+            ("network.weight_norm", network.weight_norm),
+            ("network.critic_bn_every_layer", network.critic_bn_every_layer),
         )
         if on
     ]
@@ -348,6 +350,16 @@ class NetworkConfig:
     critic_layer_norm: bool = False
     """mlp only: LayerNorm after each of the critic's hidden linear layers, before its ReLU
     (after batch norm where both are on)."""
+    critic_bn_every_layer: bool = False
+    """mlp only, with batch norm in the critic (`bn_scope` all or critic): batch norm after
+    every hidden layer of the critic, those after the action joins too (CrossQ's and XQC's
+    critics), not only before it joins (the paper's)."""
+    weight_norm: bool = False
+    """mlp only: after each of the critic's Adam steps, every row of the weight matrices that
+    batch norm follows (the layers whose output does not depend on the rows' lengths) is
+    scaled back to unit length, so the step size sets the rate at which their direction
+    turns (CrossQ + WN, Palenicek et al. 2025; normalize-and-project, Lyle et al. 2024).
+    Needs batch norm in the critic; agent.update=autograd."""
     width: int = 512
     """simba only: the critic's width (its residual blocks' input and output)."""
     blocks: int = 2

@@ -768,3 +768,44 @@ def test_network_batch_renorm_replaces_every_batch_norm_layer_and_trains():
     assert any(not torch.equal(a, b) for a, b in zip(before, agent.critic.parameters(), strict=True))
     with pytest.raises(UserError, match="network.batch_renorm runs in agent.update=autograd"):
         agent_for("variant=dpg_bn", "network.batch_renorm=true", "agent.update=fused")
+
+
+def test_weight_norm_keeps_the_rows_batch_norm_follows_at_unit_length_and_changes_no_output():
+    """network.weight_norm: after each critic step every row of each matrix that batch norm
+    follows has length 1, the other layers are left as Adam moved them; scaling such rows
+    leaves the critic's training-mode output as it was (the reason only their direction
+    matters), and the rows are unit from the start."""
+    from ddpg_cli.agent.networks import project_rows_, scale_invariant_rows
+    from ddpg_cli.errors import UserError
+
+    args = ["variant=dpg_bn", "network.bn_scope=all", "network.critic_bn_every_layer=true"]
+    agent = agent_for(*args, "network.weight_norm=true", "agent.update=autograd")
+    rows = scale_invariant_rows(agent.critic)
+    linears = [m.weight for m in agent.critic.modules() if isinstance(m, torch.nn.Linear)]
+    assert len(rows) == len(linears) - 1  # every hidden layer is followed by batch norm; not the output
+    for w in rows:
+        torch.testing.assert_close(w.norm(dim=1), torch.ones(w.shape[0]))
+    last = linears[-1].detach().clone()
+    for i in range(3):
+        agent.update(random_batch(seed=i))
+    for w in rows:
+        torch.testing.assert_close(w.norm(dim=1), torch.ones(w.shape[0]))
+    assert not torch.equal(linears[-1], last)  # the output layer learns freely
+    b = random_batch(seed=9)
+    before = agent.critic(b["obs"], b["action"])
+    with torch.no_grad():
+        for w in rows:
+            w.mul_(torch.rand(w.shape[0], 1) * 5 + 0.2)
+    torch.testing.assert_close(agent.critic(b["obs"], b["action"]), before, atol=2e-4, rtol=1e-4)
+    project_rows_(rows)
+    with pytest.raises(UserError, match="needs batch norm in the critic"):
+        agent_for("variant=target", "network.weight_norm=true", "agent.update=autograd")
+
+
+def test_critic_bn_every_layer_puts_batch_norm_after_every_hidden_layer_of_the_critic():
+    def norms(*args):
+        agent = agent_for("variant=dpg_bn", "network.bn_scope=all", "network.hidden_sizes=[8,8,8]", *args)
+        return sum(isinstance(m, torch.nn.BatchNorm1d) for m in agent.critic.modules())
+
+    assert norms() == 2  # the state input and the first layer, before the action joins
+    assert norms("network.critic_bn_every_layer=true") == 4  # and each layer after it

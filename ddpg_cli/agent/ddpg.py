@@ -88,7 +88,9 @@ class DDPG:
         else:
             nets = Nets(self.actor, self.critic)
         settings = replace(
-            Settings.of(agent_cfg), precision=precision_of(agent_cfg, self.update_kind, device)
+            Settings.of(agent_cfg),
+            precision=precision_of(agent_cfg, self.update_kind, device),
+            weight_norm=bool(net_cfg.weight_norm),
         )
         self.precision = settings.precision
         if isinstance(self.actor, CriticFeatureActor):

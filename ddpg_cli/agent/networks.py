@@ -108,10 +108,13 @@ class Critic(nn.Module):
         input_bn: bool | None = None,
         action_layer: int = 2,
         layer_norm: bool = False,
+        bn_every_layer: bool = False,
     ) -> None:
         """`action_layer`: the layer the action joins, 2 (the paper's: after the first
         hidden layer, which sees the state alone) or 1 (with the state at the input);
-        `layer_norm`: LayerNorm after every hidden linear layer, before its ReLU."""
+        `layer_norm`: LayerNorm after every hidden linear layer, before its ReLU;
+        `bn_every_layer`: with batch_norm, batch norm after the hidden layers the action
+        has joined too (CrossQ's and XQC's critics), not only before it joins (the paper's)."""
         super().__init__()
         first, *rest = hidden_sizes
         input_bn = batch_norm if input_bn is None else input_bn
@@ -125,7 +128,7 @@ class Critic(nn.Module):
         joint: list[nn.Module] = []
         n_in = (first if action_layer == 2 else trunk_dim or obs_dim) + act_dim
         for n_out in rest:
-            joint += _hidden(n_in, n_out, batch_norm=False, layer_norm=layer_norm)
+            joint += _hidden(n_in, n_out, batch_norm=batch_norm and bn_every_layer, layer_norm=layer_norm)
             n_in = n_out
         out = nn.Linear(n_in, 1)
         final_init_(out, final_init)
@@ -394,6 +397,27 @@ class BatchRenorm1d(nn.BatchNorm1d):
         return ((x - mean) / std * r + d) * self.weight + self.bias
 
 
+def scale_invariant_rows(module: nn.Module) -> list[torch.Tensor]:
+    """The weight matrices of the linear layers of `module` followed directly by batch norm:
+    scaling a row (one unit's weights) leaves the layer's output in training mode as it was,
+    so only their direction matters (network.weight_norm keeps each row at norm 1)."""
+    out = []
+    for seq in module.modules():
+        if isinstance(seq, nn.Sequential):
+            layers = list(seq)
+            for a, b in zip(layers, layers[1:], strict=False):
+                if isinstance(a, nn.Linear) and isinstance(b, nn.modules.batchnorm._BatchNorm):
+                    out.append(a.weight)
+    return out
+
+
+@torch.no_grad()
+def project_rows_(weights: list[torch.Tensor]) -> None:
+    """Each row of each matrix scaled to unit L2 norm."""
+    for w in weights:
+        w.div_(w.norm(dim=1, keepdim=True).clamp_min(1e-12))
+
+
 def renorm_(module: nn.Module, warmup: int) -> None:
     """Every BatchNorm1d inside `module` replaced by a BatchRenorm1d of the same size, rate and
     epsilon (network.batch_renorm)."""
@@ -503,6 +527,7 @@ def build_networks(
             input_bn=critic_bn[1],
             action_layer=layer,
             layer_norm=bool(net_cfg.critic_layer_norm),
+            bn_every_layer=bool(net_cfg.critic_bn_every_layer),
         )
 
     critic: nn.Module = one_critic() if critics == 1 else Critics([one_critic() for _ in range(critics)])
@@ -513,4 +538,6 @@ def build_networks(
         configure_batch_norm_(module, float(net_cfg.bn_momentum), float(net_cfg.bn_eps))
         if net_cfg.batch_renorm:
             renorm_(module, int(net_cfg.renorm_warmup))
+    if net_cfg.weight_norm:  # from the start: the target critic is copied from this one
+        project_rows_(scale_invariant_rows(critic))
     return actor, critic

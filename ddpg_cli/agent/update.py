@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 from ddpg_cli.agent import rules
-from ddpg_cli.agent.networks import Critics, bn_statistics, decayed
+from ddpg_cli.agent.networks import Critics, bn_statistics, decayed, project_rows_, scale_invariant_rows
 from ddpg_cli.config import check_update
 from ddpg_cli.errors import UserError
 
@@ -85,6 +85,11 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
     if net_cfg.batch_renorm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
         raise UserError(
             f"network.batch_renorm runs in agent.update=autograd with network.kind=mlp, not "
+            f"update={kind} with network.kind={net_cfg.kind}"
+        )
+    if net_cfg.weight_norm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
+        raise UserError(
+            f"network.weight_norm runs in agent.update=autograd with network.kind=mlp, not "
             f"update={kind} with network.kind={net_cfg.kind}"
         )
     if float(agent_cfg.lr_decay) != 1.0 and kind != "autograd":
@@ -165,6 +170,7 @@ class Settings:
     bootstrap_bn: str = "train"
     precision: str = "fp32"
     lr_decay: float = 1.0
+    weight_norm: bool = False
 
     @classmethod
     def of(cls, agent_cfg: AgentConfig) -> Settings:
@@ -299,6 +305,12 @@ class AutogradUpdate:
         self._critic_step = torch.compile(self.critic_step) if compiled else self.critic_step
         self._actor_step = torch.compile(self.actor_step) if compiled else self.actor_step
         self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
+        # network.weight_norm: the critic's rows that batch norm follows, kept at unit length
+        self._unit_rows = scale_invariant_rows(nets.critic) if settings.weight_norm else []
+        if settings.weight_norm and not self._unit_rows:
+            raise UserError(
+                "network.weight_norm needs batch norm in the critic (network.bn_scope=all or critic)"
+            )
 
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return act_in_eval_mode(self.nets.actor, obs)
@@ -390,6 +402,8 @@ class AutogradUpdate:
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
+        if self._unit_rows:
+            project_rows_(self._unit_rows)
         with torch.no_grad():
             self._stats[0] = critic_loss
             self._stats[2] = q.mean()
