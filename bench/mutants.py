@@ -408,6 +408,16 @@ MUTANTS = {
         "w.div_(w.norm(dim=1, keepdim=True).clamp_min(1e-12))",
         "w.div_(w.norm(dim=0, keepdim=True).clamp_min(1e-12))",
     ),
+    "the C51 projection gives an atom wholly to its lower neighbour": (
+        RULES,
+        "    w_high = b - low  # 0 where b sits on a support point: all of it then goes to `low`\n",
+        "    w_high = torch.zeros_like(b)\n",
+    ),
+    "the categorical target bootstraps through a termination": (
+        "ddpg_cli/agent/update.py",
+        "g * (1.0 - terminated[:, None]) * support",
+        "g * support",
+    ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",
         "loo = {t: _improvement(s, a, b, [u for u in tasks if u != t], reps)[1:3] for t in tasks}",

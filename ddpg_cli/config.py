@@ -77,6 +77,7 @@ def stacked_unsupported(agent: AgentConfig, network: NetworkConfig) -> list[str]
             ("agent.lr_decay<1", agent.lr_decay < 1),
             ("network.batch_renorm", network.batch_renorm),
             ("network.weight_norm", network.weight_norm),
+            ("network.critic_bins>0", network.critic_bins > 0),
             ("network.critic_bn_every_layer", network.critic_bn_every_layer),
         )
         if on
@@ -354,6 +355,17 @@ class NetworkConfig:
     """mlp only, with batch norm in the critic (`bn_scope` all or critic): batch norm after
     every hidden layer of the critic, those after the action joins too (CrossQ's and XQC's
     critics), not only before it joins (the paper's)."""
+    critic_bins: int = 0
+    """mlp only: 0, a critic with one output, Q (the paper's); N >= 2, a categorical critic
+    (C51's, as XQC's: 101) over N atoms evenly spaced on [critic_vmin, critic_vmax]: Q is
+    the expectation of its softmax, and it learns by cross-entropy to the target
+    distribution k r + gamma^m (1 - d) z projected onto the atoms. The returns must fit the
+    support: agent.reward_scale brings them there (a dm_control return of up to 100 at
+    gamma 0.99: 0.05). agent.update=autograd."""
+    critic_vmin: float = -5.0
+    """The categorical critic's lowest atom (XQC's -5)."""
+    critic_vmax: float = 5.0
+    """The categorical critic's highest atom (XQC's 5)."""
     weight_norm: bool = False
     """mlp only: after each of the critic's Adam steps, every row of the weight matrices that
     batch norm follows (the layers whose output does not depend on the rows' lengths) is
@@ -385,6 +397,10 @@ class NetworkConfig:
         check_range("network.bn_momentum", self.bn_momentum, low=0, high=1, low_open=True)
         check_range("network.bn_eps", self.bn_eps, low=0, low_open=True)
         check_range("network.renorm_warmup", self.renorm_warmup, low=0)
+        if self.critic_bins == 1 or self.critic_bins < 0:
+            raise UserError(f"network.critic_bins must be 0 (one output) or >= 2, got {self.critic_bins}")
+        if self.critic_bins and not self.critic_vmin < self.critic_vmax:
+            raise UserError("network.critic_vmin must be below network.critic_vmax")
         for key in ("width", "blocks", "actor_width", "actor_blocks", "expansion"):
             check_range(f"network.{key}", getattr(self, key), low=1)
         if self.kind != NetworkKind.simba and (len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1):

@@ -69,6 +69,9 @@ class Reference:
         penalty=0.0,
         huber=0.0,
         joint=False,
+        bins=0,
+        v_min=-5.0,
+        v_max=5.0,
     ):
         self.actor, self.critic = copy.deepcopy(actor), copy.deepcopy(critic)
         self.targets = actor_target is not None
@@ -94,6 +97,42 @@ class Reference:
         self.steps = 0
         self.huber = huber
         self.joint = joint
+        self.bins, self.v_min, self.v_max = bins, v_min, v_max
+
+    def categorical_loss(self, obs, action, reward, next_obs, terminated, next_a, discount, weights):
+        """C51 (Bellemare et al. 2017): atoms z_j evenly spaced on [v_min, v_max]; the target
+        puts the bootstrap's probability p_j (of the target critic with the smaller expected
+        value, per sample, where there are two) at k r + g (1 - d) z_j, clipped to the
+        support and shared among the atoms by the paper's Eq. 7 (each atom z_i gets
+        1 - |T z_j - z_i| / dz of it, where that is positive); cross-entropy."""
+        n, bins = len(reward), self.bins
+        z = torch.linspace(self.v_min, self.v_max, bins)
+        dz = (self.v_max - self.v_min) / (bins - 1)
+        heads, heads_t = _heads(self.critic), _heads(self.critic_t)
+        if self.joint:
+            s2, a2 = torch.cat([obs, next_obs]), torch.cat([action, next_a])
+            both = [h.logits(s2, a2) for h in heads]
+            now = [b[:n] for b in both]
+            with torch.no_grad():
+                nxt = [h.logits(s2, a2)[n:] for h in heads_t] if self.targets else [b[n:] for b in both]
+        else:
+            now = [h.logits(obs, action) for h in heads]
+            with torch.no_grad():
+                nxt = [h.logits(next_obs, next_a) for h in heads_t]
+        with torch.no_grad():
+            probs = [torch.softmax(x.detach(), dim=-1) for x in nxt]
+            values = torch.stack([p @ z for p in probs])  # (heads, n)
+            g = torch.full((n,), self.gamma) if discount is None else discount
+            pick = values.argmin(dim=0)
+            p = torch.stack([probs[int(h)][i] for i, h in enumerate(pick)])  # (n, bins)
+            tz = (self.reward_scale * reward[:, None] + (g * (1.0 - terminated))[:, None] * z).clamp(
+                self.v_min, self.v_max
+            )
+            # the paper's Eq. 7: (Phi T z)_i = sum_j [1 - |T z_j - z_i| / dz] clipped to [0, 1] p_j
+            hat = (1.0 - (tz[:, None, :] - z[None, :, None]).abs() / dz).clamp(0.0, 1.0)  # (n, i, j)
+            m = (hat * p[:, None, :]).sum(dim=-1)
+        w = torch.ones(n) if weights is None else weights
+        return sum((w * -(m * torch.log_softmax(x, dim=-1)).sum(dim=-1)).mean() for x in now)
 
     def loss(self, d):
         """d^2, or Huber's (times 2) beyond the threshold: 2 h |d| - h^2."""
@@ -109,7 +148,11 @@ class Reference:
                 eps = torch.randn(next_a.shape) * self.target_noise
                 next_a = (next_a + eps.clamp(-self.noise_clip, self.noise_clip)).clamp(-1.0, 1.0)
         n = len(reward)
-        if self.joint:
+        if self.bins:
+            critic_loss = self.categorical_loss(
+                obs, action, reward, next_obs, terminated, next_a, discount, weights
+            )
+        elif self.joint:
             s2, a2 = torch.cat([obs, next_obs]), torch.cat([action, next_a])
             both = [q(s2, a2) for q in _heads(self.critic)]
             q_sa = [b[:n] for b in both]
@@ -123,12 +166,13 @@ class Reference:
             q_sa = None
             with torch.no_grad():
                 next_q = torch.stack([q(next_obs, next_a) for q in _heads(self.critic_t)]).min(dim=0).values
-        with torch.no_grad():
-            g = self.gamma if discount is None else discount
-            y = self.reward_scale * reward + g * (1.0 - terminated) * next_q.detach()
-        w = torch.ones_like(reward) if weights is None else weights
-        qs = q_sa if q_sa is not None else [q(obs, action) for q in _heads(self.critic)]
-        critic_loss = sum((w * self.loss(q - y)).mean() for q in qs)
+        if not self.bins:
+            with torch.no_grad():
+                g = self.gamma if discount is None else discount
+                y = self.reward_scale * reward + g * (1.0 - terminated) * next_q.detach()
+            w = torch.ones_like(reward) if weights is None else weights
+            qs = q_sa if q_sa is not None else [q(obs, action) for q in _heads(self.critic)]
+            critic_loss = sum((w * self.loss(q - y)).mean() for q in qs)
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()

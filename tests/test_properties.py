@@ -18,6 +18,7 @@ import types
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -179,7 +180,6 @@ def stored_at(buf, slot: int) -> tuple:
 
 
 def check_sample(buf, model: Model, progress: float) -> None:
-    import torch
 
     live = model.live()
     by_slot = {c % model.capacity: c for c in live}
@@ -257,8 +257,6 @@ def test_the_replay_holds_and_samples_what_a_plain_model_of_it_holds(kind, ops, 
 def test_every_live_transition_can_be_drawn(storage):
     """The sample's support is the whole live set: in 4000 draws from 10 slots each one is
     drawn (a draw that never reaches the newest slot, or an older one, fails here)."""
-    import torch
-
     model, buf = Model(12, 1, 2 if storage == "frames" else None), make("uniform", 1, storage, 12, 2)
     for r in range(9):
         obs, action, reward, next_obs, terminated, done = model.step(r, "truncated" if r == 4 else "")
@@ -387,3 +385,42 @@ def test_leave_one_task_out_is_the_range_over_the_tables_without_each_task(data,
     if row["low"] > 0.5:
         resting = [t for t in kept if row["left_one_out"][t][0] <= 0.5]
         assert row["verdict"] == ("holds, resting on " + ", ".join(resting) if resting else "holds")
+
+
+# ---- the categorical critic's projection ---------------------------------------------------
+
+
+def test_the_categorical_projection_by_hand():
+    """Support -1, 0, 1: an atom at 0.25 gives 3/4 of its mass to 0 and 1/4 to 1; one on a
+    support point keeps it all; one beyond the support gives it all to the end."""
+    from ddpg_cli.agent.rules import categorical_projection
+
+    atoms = torch.tensor([[0.25, 1.0, -3.0]])
+    probs = torch.tensor([[0.2, 0.5, 0.3]])
+    got = categorical_projection(atoms, probs, -1.0, 1.0)
+    torch.testing.assert_close(got, torch.tensor([[0.3, 0.15, 0.5 + 0.05]]))
+
+
+@SETTINGS
+@given(
+    data=st.data(),
+    bins=st.integers(2, 9),
+    scale=st.floats(0.1, 2.0, allow_subnormal=False),
+    shift=st.floats(-3.0, 3.0, allow_subnormal=False),
+)
+def test_the_categorical_projection_keeps_the_mass_and_the_mean_inside_the_support(data, bins, scale, shift):
+    """C51's projection: any distribution of atoms keeps its total mass; one whose atoms all lie
+    inside [v_min, v_max] keeps its mean too (each atom split between its neighbours in
+    proportion to closeness), and every projected probability is non-negative."""
+    from ddpg_cli.agent.rules import categorical_projection
+
+    raw = data.draw(st.lists(st.floats(0.01, 1.0, allow_subnormal=False), min_size=bins, max_size=bins))
+    probs = torch.tensor([raw], dtype=torch.float64)
+    probs = probs / probs.sum()
+    z = torch.linspace(-2.0, 2.0, bins, dtype=torch.float64)
+    atoms = (shift + scale * z)[None, :]
+    out = categorical_projection(atoms, probs, -2.0, 2.0)
+    assert float(out.sum()) == pytest.approx(1.0)
+    assert (out >= 0).all()
+    clipped = atoms.clamp(-2.0, 2.0)
+    assert float(out @ z) == pytest.approx(float((probs * clipped).sum()), abs=1e-9)

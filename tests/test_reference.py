@@ -34,6 +34,16 @@ def reference_for(agent, overrides) -> Reference:
         penalty=a.actor_pre_tanh_penalty,
         huber=a.huber,
         joint=str(a.bootstrap_bn) == "joint",
+        **categorical_of(overrides),
+    )
+
+
+def categorical_of(overrides) -> dict:
+    net = typed(compose(list(overrides))).network
+    return (
+        {"bins": net.critic_bins, "v_min": net.critic_vmin, "v_max": net.critic_vmax}
+        if net.critic_bins
+        else {}
     )
 
 
@@ -98,7 +108,25 @@ CASES = {
         "agent.bootstrap_bn=joint",
     ],
 }
-JOINT = {c for c in CASES if c.startswith("joint")}
+# the categorical critic (C51's, XQC's): a few atoms, rewards scaled into the support so that
+# clipping at both ends and atoms between support points both occur
+CATEGORICAL = [
+    "network.critic_bins=11",
+    "network.critic_vmin=-2",
+    "network.critic_vmax=2",
+    "agent.reward_scale=0.7",
+]
+CASES |= {
+    "categorical_target": ["variant=target", *CATEGORICAL],
+    "categorical_td3": ["preset=td3", *CATEGORICAL],
+    "categorical_joint_target_bn": [
+        "variant=target_bn",
+        "network.bn_scope=critic",
+        "agent.bootstrap_bn=joint",
+        *CATEGORICAL,
+    ],
+}
+JOINT = {c for c in CASES if c.startswith(("joint", "categorical"))}  # autograd only
 
 
 # make test-fast runs the default engine (fused) on the cases whose rules differ most, with
@@ -107,6 +135,7 @@ FAST = {("fused", c, "n_step_weighted") for c in ("target_bn", "dpg", "td3", "td
 FAST |= {("fused", "td3_huber", "n_step_weighted"), ("autograd", "td3_huber", "n_step_weighted")}
 FAST |= {("autograd", "td3", "n_step_weighted"), ("fused", "decay_all_reward_scale", "n_step_weighted")}
 FAST |= {("autograd", c, "n_step_weighted") for c in ("joint_dpg_bn", "joint_target_bn", "joint_td3")}
+FAST |= {("autograd", c, "n_step_weighted") for c in ("categorical_td3", "categorical_joint_target_bn")}
 
 
 def _tiered(update: str, case: str, extras: str):
@@ -128,12 +157,16 @@ def test_every_update_computes_the_reference(update, case, extras):
     # tau 0.1 without LayerNorm carries float32 rounding furthest: 4.8e-5 in 23 of the actor's
     # 65536 second-layer weights on the Intel Xeon (AVX-512), for both updates alike, so this
     # case compares the maths in float64 (there both agree with the reference to 6e-17)
-    dtype = torch.float64 if case == "td3_no_layernorm_tau" else torch.float32
+    # so too the categorical critic: the reference projects atom by atom in Python floats, the
+    # update in one scatter, 1-3e-5 apart in one weight of a thousand after 24 float32 updates
+    dtype = (
+        torch.float64 if case == "td3_no_layernorm_tau" or case.startswith("categorical") else torch.float32
+    )
     before = torch.get_default_dtype()
     torch.set_default_dtype(dtype)  # networks, batches and noise alike
     try:
         overrides = [*CASES[case], f"agent.update={update}"]
-        if not case.startswith("td3"):
+        if not case.startswith(("td3", "categorical_td3")):
             overrides.append("agent.tau=0.05")  # targets that move enough to be seen in 24 updates
         agent = agent_for(*overrides)
         ref = reference_for(agent, overrides)

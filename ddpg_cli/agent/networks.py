@@ -9,6 +9,7 @@ from U[-final_init, final_init], all others from U[-1/sqrt(f), 1/sqrt(f)] with f
 from __future__ import annotations
 
 import math
+from typing import cast
 
 import torch
 from torch import nn
@@ -109,12 +110,14 @@ class Critic(nn.Module):
         action_layer: int = 2,
         layer_norm: bool = False,
         bn_every_layer: bool = False,
+        outputs: int = 1,
     ) -> None:
         """`action_layer`: the layer the action joins, 2 (the paper's: after the first
         hidden layer, which sees the state alone) or 1 (with the state at the input);
         `layer_norm`: LayerNorm after every hidden linear layer, before its ReLU;
         `bn_every_layer`: with batch_norm, batch norm after the hidden layers the action
-        has joined too (CrossQ's and XQC's critics), not only before it joins (the paper's)."""
+        has joined too (CrossQ's and XQC's critics), not only before it joins (the paper's);
+        `outputs` > 1: that many outputs (a categorical critic's logits), not one Q."""
         super().__init__()
         first, *rest = hidden_sizes
         input_bn = batch_norm if input_bn is None else input_bn
@@ -130,14 +133,37 @@ class Critic(nn.Module):
         for n_out in rest:
             joint += _hidden(n_in, n_out, batch_norm=batch_norm and bn_every_layer, layer_norm=layer_norm)
             n_in = n_out
-        out = nn.Linear(n_in, 1)
+        out = nn.Linear(n_in, outputs)
         final_init_(out, final_init)
         joint.append(out)
         self.joint_net = nn.Sequential(*joint)
+        self.outputs = outputs
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         h = self.state_net(obs)
-        return self.joint_net(torch.cat([h, action], dim=-1)).squeeze(-1)
+        out = self.joint_net(torch.cat([h, action], dim=-1))
+        return out.squeeze(-1) if self.outputs == 1 else out
+
+
+class CategoricalCritic(nn.Module):
+    """A categorical critic (Bellemare et al. 2017's C51, as XQC's critic): `body` gives
+    logits over a fixed support of atoms z_1..z_N evenly spaced on [v_min, v_max]; Q(s, a) is
+    the expectation sum_i softmax(logits)_i z_i, which is what acting, the actor's loss and
+    every reader of Q see; `logits` is what the critic learns (cross-entropy to the
+    projected target distribution, rules.categorical_projection)."""
+
+    support: torch.Tensor
+
+    def __init__(self, body: nn.Module, v_min: float, v_max: float, bins: int) -> None:
+        super().__init__()
+        self.body = body
+        self.register_buffer("support", torch.linspace(v_min, v_max, bins), persistent=False)
+
+    def logits(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return self.body(obs, action)
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return torch.softmax(self.logits(obs, action), dim=-1) @ self.support
 
 
 class Critics(nn.Module):
@@ -151,6 +177,10 @@ class Critics(nn.Module):
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return torch.stack([h(obs, action) for h in self.heads])
+
+    def logits(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Categorical heads: each one's logits, stacked (critics, batch, bins)."""
+        return torch.stack([cast(CategoricalCritic, h).logits(obs, action) for h in self.heads])
 
 
 class ConvEncoder(nn.Module):
@@ -518,8 +548,15 @@ def build_networks(
     output_bn = bool(net_cfg.bn_output) and actor_bn[0]
     actor: nn.Module = Actor(*common, actor_bn[0], *tail, input_bn=actor_bn[1], output_bn=output_bn)
 
-    def one_critic() -> Critic:
+    def one_critic() -> nn.Module:
         layer = int(net_cfg.critic_action_layer)
+        bins = int(net_cfg.critic_bins)
+        if bins:
+            body = plain_critic(layer, bins)
+            return CategoricalCritic(body, float(net_cfg.critic_vmin), float(net_cfg.critic_vmax), bins)
+        return plain_critic(layer, 1)
+
+    def plain_critic(layer: int, outputs: int) -> Critic:
         return Critic(
             *common,
             critic_bn[0],
@@ -528,6 +565,7 @@ def build_networks(
             action_layer=layer,
             layer_norm=bool(net_cfg.critic_layer_norm),
             bn_every_layer=bool(net_cfg.critic_bn_every_layer),
+            outputs=outputs,
         )
 
     critic: nn.Module = one_critic() if critics == 1 else Critics([one_critic() for _ in range(critics)])

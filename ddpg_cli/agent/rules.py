@@ -95,3 +95,33 @@ def polyak_(targets, online, tau) -> None:
         torch._foreach_lerp_(targets, online, tau)
     else:
         targets.lerp_(online, tau)
+
+
+def categorical_projection(
+    atoms: torch.Tensor, probs: torch.Tensor, v_min: float, v_max: float
+) -> torch.Tensor:
+    """C51's projection (Bellemare et al. 2017, Algorithm 1): the distribution that puts
+    probs_j at atoms_j (the target's atoms k r + g (1 - d) z_j, clipped to [v_min, v_max]),
+    split between the two support points either side of each, in proportion to closeness,
+    on the support of `probs.shape[-1]` points evenly spaced on [v_min, v_max]. Mass is
+    kept, and so is the mean of atoms inside the support."""
+    bins = probs.shape[-1]
+    dz = (v_max - v_min) / (bins - 1)
+    b = (atoms.clamp(v_min, v_max) - v_min) / dz
+    low, high = b.floor().long(), b.ceil().long()
+    w_high = b - low  # 0 where b sits on a support point: all of it then goes to `low`
+    out = torch.zeros_like(probs)
+    out.scatter_add_(-1, low, probs * (1.0 - w_high))
+    out.scatter_add_(-1, high, probs * w_high)
+    return out
+
+
+def categorical_loss(
+    logits: torch.Tensor, target: torch.Tensor, weights: torch.Tensor | None
+) -> torch.Tensor:
+    """Cross-entropy -sum_i target_i log softmax(logits)_i, (importance-weighted) mean over the
+    batch, summed over the critics where `logits` is (critics, batch, bins)."""
+    per = -(target * torch.log_softmax(logits, dim=-1)).sum(dim=-1)  # (batch,) or (critics, batch)
+    if weights is not None:
+        per = per * weights
+    return per.mean(dim=-1).sum() if per.dim() == 2 else per.mean()

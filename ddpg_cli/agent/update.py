@@ -26,7 +26,14 @@ import torch
 from torch import nn
 
 from ddpg_cli.agent import rules
-from ddpg_cli.agent.networks import Critics, bn_statistics, decayed, project_rows_, scale_invariant_rows
+from ddpg_cli.agent.networks import (
+    CategoricalCritic,
+    Critics,
+    bn_statistics,
+    decayed,
+    project_rows_,
+    scale_invariant_rows,
+)
 from ddpg_cli.config import check_update
 from ddpg_cli.errors import UserError
 
@@ -86,6 +93,11 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
         raise UserError(
             f"network.batch_renorm runs in agent.update=autograd with network.kind=mlp, not "
             f"update={kind} with network.kind={net_cfg.kind}"
+        )
+    if net_cfg.critic_bins and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
+        raise UserError(
+            f"network.critic_bins (a categorical critic) runs in agent.update=autograd with "
+            f"network.kind=mlp, not update={kind} with network.kind={net_cfg.kind}"
         )
     if net_cfg.weight_norm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
         raise UserError(
@@ -305,6 +317,9 @@ class AutogradUpdate:
         self._critic_step = torch.compile(self.critic_step) if compiled else self.critic_step
         self._actor_step = torch.compile(self.actor_step) if compiled else self.actor_step
         self.updates = 0  # critic updates so far: the actor steps every actor_delay of them
+        # network.critic_bins: the categorical critic's atoms (None: a scalar critic)
+        head = nets.critic.heads[0] if isinstance(nets.critic, Critics) else nets.critic
+        self._support: torch.Tensor | None = head.support if isinstance(head, CategoricalCritic) else None
         # network.weight_norm: the critic's rows that batch norm follows, kept at unit length
         self._unit_rows = scale_invariant_rows(nets.critic) if settings.weight_norm else []
         if settings.weight_norm and not self._unit_rows:
@@ -390,14 +405,61 @@ class AutogradUpdate:
         y = rules.bellman_target(reward, next_q, terminated, discount, self.s.gamma, self.s.reward_scale)
         return q, y.detach()
 
+    def categorical_q_and_loss(self, obs, action, reward, next_obs, terminated, discount, weights):
+        """network.critic_bins: the critics' expected Q, the target distribution's mean and the
+        cross-entropy loss. The target: atoms k r + g (1 - d) z_j carrying the bootstrap's
+        probabilities (with several critics, per sample those of the one whose expected Q is
+        smaller: clipped double Q), projected onto the support (C51's projection). The same
+        passes as the scalar critic's: joint with agent.bootstrap_bn=joint, the target's in
+        eval mode with bootstrap_bn=eval."""
+        critic = self.nets.critic
+        actor_t, critic_t = self.nets.bootstrap()
+        support = self._support
+        n, bins = obs.shape[0], support.shape[0]
+        eval_mode = self.s.bootstrap_bn == "eval"
+        if eval_mode:
+            actor_t.eval()
+            critic_t.eval()
+        with torch.no_grad():
+            next_a = rules.target_action(actor_t(next_obs), self.s.target_noise, self.s.target_noise_clip)
+        if self.s.bootstrap_bn == "joint":
+            both_obs, both_a = torch.cat([obs, next_obs]), torch.cat([action, next_a])
+            both = critic.logits(both_obs, both_a)
+            logits, next_logits = both[..., :n, :], both[..., n:, :].detach()
+            if critic_t is not critic:
+                with torch.no_grad():
+                    next_logits = critic_t.logits(both_obs, both_a)[..., n:, :]
+        else:
+            with torch.no_grad():
+                next_logits = critic_t.logits(next_obs, next_a)
+            logits = critic.logits(obs, action)
+        actor_t.train()
+        critic_t.train()
+        with torch.no_grad():
+            p = torch.softmax(next_logits, dim=-1)
+            if p.dim() == 3:  # several critics: the smaller expected Q, per sample
+                pick = (p @ support).argmin(dim=0)
+                p = p.gather(0, pick[None, :, None].expand(1, n, bins))[0]
+            g = self.s.gamma if discount is None else discount[:, None]
+            atoms = self.s.reward_scale * reward[:, None] + g * (1.0 - terminated[:, None]) * support
+            target = rules.categorical_projection(atoms, p, float(support[0]), float(support[-1]))
+        loss = rules.categorical_loss(logits, target, weights)
+        q = torch.softmax(logits, dim=-1) @ support  # (batch,), or (critics, batch)
+        return q, target @ support, loss
+
     def critic_step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
         """One Adam step of the critic(s) on the Bellman target; returns the TD errors."""
-        if self.s.bootstrap_bn == "joint":
-            q, y = self.joint_q_and_target(obs, action, reward, next_obs, terminated, discount)
+        if self._support is not None:
+            q, y, critic_loss = self.categorical_q_and_loss(
+                obs, action, reward, next_obs, terminated, discount, weights
+            )
         else:
-            y = self.bellman_target(reward, next_obs, terminated, discount)
-            q = self.critic_q(obs, action)  # (batch,), or (critics, batch)
-        critic_loss = rules.critic_loss(q, y, weights, self.s.huber)  # each critic learns y
+            if self.s.bootstrap_bn == "joint":
+                q, y = self.joint_q_and_target(obs, action, reward, next_obs, terminated, discount)
+            else:
+                y = self.bellman_target(reward, next_obs, terminated, discount)
+                q = self.critic_q(obs, action)  # (batch,), or (critics, batch)
+            critic_loss = rules.critic_loss(q, y, weights, self.s.huber)  # each critic learns y
         td_error = ((q[0] if q.dim() == 2 else q) - y).detach()
         self.critic_opt.zero_grad()
         critic_loss.backward()
