@@ -5,16 +5,15 @@ alternating blocks), the multiply-adds of the networks' forward passes per updat
 
     .venv/bin/python bench/critic_cost.py [--rounds 5] [--updates 40] [--out FILE]
 
-Rows (autograd update unless said; cheetah_run's 17-dim states, 6-dim actions):
-- td3_obs_norm: the runner's best (256x256, two critics, batch 100, fused update);
-- the same with agent.update=autograd, so the next rows' ratio is against the same engine;
-- joint (CrossQ's pass): td3_obs_norm's networks with batch norm in the critic, s and s'
-  in one batch, no target networks;
-- XQC's sizes, joint: 4 x 512 hidden layers (actor and critic alike here: XQC's actor is
-  4 x 256), two critics, batch 256, the target critic on the joint batch.
-Only what exists is timed: weight normalisation, batch renormalisation and the categorical
-critic are not built yet, so the XQC row is the joint pass at XQC's sizes, a lower bound on
-XQC's own cost. Prints a table and writes bench/results/critic_cost.json (with the CPU).
+Rows (cheetah_run's 17-dim states, 6-dim actions):
+- td3_obs_norm: the runner's best (256 x 256, two critics, batch 100, fused update);
+- the same with agent.update=autograd, the engine the next two run, so their ratio is
+  against the same engine;
+- preset=crossq: two 2048 x 2048 critics with batch renormalisation, the joint pass (512
+  rows), no target networks;
+- preset=xqc: two 4 x 512 categorical critics (101 atoms) with batch and weight
+  normalisation, the joint pass, the target critics on the joint batch too, a 4 x 256 actor.
+Prints a table and writes bench/results/critic_cost.json (with the CPU).
 """
 
 from __future__ import annotations
@@ -30,25 +29,11 @@ from machine import versions
 
 ROOT = Path(__file__).resolve().parent.parent
 OBS, ACT = 17, 6  # cheetah_run
-BASE = ["preset=td3_obs_norm", "env=cheetah_run"]
-JOINT = [
-    "network.batch_norm=true",
-    "network.bn_scope=critic",
-    "agent.bootstrap_bn=joint",
-    "agent.update=autograd",
-]
 CASES = {
-    "td3_obs_norm (fused)": BASE,
-    "td3_obs_norm (autograd)": [*BASE, "agent.update=autograd"],
-    "joint pass, no targets (CrossQ)": [*BASE, *JOINT, "variant=dpg_bn", "network.obs_norm=false"],
-    "joint pass at XQC's sizes, targets": [
-        *BASE,
-        *JOINT,
-        "variant=target_bn",
-        "network.obs_norm=false",
-        "network.hidden_sizes=[512,512,512,512]",
-        "agent.batch_size=256",
-    ],
+    "td3_obs_norm (fused)": ["preset=td3_obs_norm"],
+    "td3_obs_norm (autograd)": ["preset=td3_obs_norm", "agent.update=autograd"],
+    "crossq": ["preset=crossq"],
+    "xqc": ["preset=xqc"],
 }
 
 
@@ -68,21 +53,21 @@ def agent_of(overrides: list[str]):
 
 def macs_per_update(cfg) -> int:
     """Multiply-adds of the forward passes one update makes (the backward costs about twice
-    as much again): each critic on the batch (twice the rows in the joint pass) and the
-    target's, the actor on s' and, every actor_delay updates, on s with the critic."""
-    hidden = list(cfg.network.hidden_sizes)
+    as much again): each critic on the batch (twice the rows in the joint pass) and each
+    target critic's, the actor on s' and, every actor_delay updates, on s with the critic."""
+    actor_sizes = list(cfg.network.hidden_sizes)
+    critic_sizes = list(cfg.network.critic_hidden_sizes or actor_sizes)
     n, critics = int(cfg.agent.batch_size), int(cfg.agent.critics)
+    outputs = int(cfg.network.critic_bins) or 1
 
-    def mlp(inputs: int, out: int) -> int:
-        sizes = [inputs, *hidden, out]
+    def mlp(sizes: list[int]) -> int:
         return sum(a * b for a, b in zip(sizes, sizes[1:], strict=False))
 
-    critic, actor = mlp(OBS + ACT, 1), mlp(OBS, ACT)
+    critic, actor = mlp([OBS + ACT, *critic_sizes, outputs]), mlp([OBS, *actor_sizes, ACT])
     joint = str(cfg.agent.bootstrap_bn) == "joint"
     rows = 2 * n if joint else n
-    targets = bool(cfg.agent.target_networks)
     per = critics * critic * rows  # the online critics
-    per += critics * critic * (rows if joint else n) * targets  # the target critics
+    per += critics * critic * rows * bool(cfg.agent.target_networks)  # the target critics
     per += actor * n  # mu'(s')
     per += (actor + critic) * n / int(cfg.agent.actor_delay)  # the actor's step
     return int(per)

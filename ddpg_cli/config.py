@@ -301,6 +301,9 @@ class NetworkConfig:
     """`mlp` for state observations, `conv` for pixels."""
     hidden_sizes: list[int] = field(default_factory=lambda: [400, 300])
     """Units of the hidden layers; the action enters the critic at the second."""
+    critic_hidden_sizes: list[int] | None = None
+    """mlp only: the critic's hidden layers, where they differ from the actor's (XQC's 4 x 512
+    critic beside a 4 x 256 actor); None: hidden_sizes for both."""
     batch_norm: bool = True
     """Batch norm, where `bn_scope` puts it (the preset: the actor's state input and layers)."""
     critic_action_layer: int = 2
@@ -403,6 +406,11 @@ class NetworkConfig:
             raise UserError("network.critic_vmin must be below network.critic_vmax")
         for key in ("width", "blocks", "actor_width", "actor_blocks", "expansion"):
             check_range(f"network.{key}", getattr(self, key), low=1)
+        critic_sizes = self.critic_hidden_sizes
+        if critic_sizes is not None and (len(critic_sizes) < 2 or min(critic_sizes) < 1):
+            raise UserError(
+                f"network.critic_hidden_sizes needs at least two positive sizes, got {list(critic_sizes)}"
+            )
         if self.kind != NetworkKind.simba and (len(self.hidden_sizes) < 2 or min(self.hidden_sizes) < 1):
             raise UserError(
                 "network.hidden_sizes needs at least two positive sizes "

@@ -108,6 +108,7 @@ CASES = {
         "agent.bootstrap_bn=joint",
     ],
 }
+CASES["critic_sizes"] = ["variant=target_bn", "network.critic_hidden_sizes=[48,24,24]"]  # XQC's wider critic
 # the categorical critic (C51's, XQC's): a few atoms, rewards scaled into the support so that
 # clipping at both ends and atoms between support points both occur
 CATEGORICAL = [

@@ -343,3 +343,37 @@ def test_td3_ablation_adds_one_change_at_a_time():
         a, b = keys(before), keys(after)
         assert [k for k in a if a[k] != b[k]] == [after], (before, after)
     assert keys("delay") == {"twin": 2, "smoothing": 0.2, "delay": 2, "schedule": None}  # TD3
+
+
+@pytest.mark.parametrize("preset", ["crossq", "xqc"])
+def test_the_crossq_and_xqc_presets_build_what_they_say_and_train(tmp_path, preset):
+    """preset=crossq: batch renormalisation after every hidden layer of a wider critic, the
+    joint pass, no target networks; preset=xqc: plain batch norm with weight normalisation, a
+    101-atom categorical critic on [-5, 5], targets (tau 0.005), the rate decayed to a tenth.
+    A short run of each (networks made small) trains and writes its curve."""
+    from ddpg_cli.agent.networks import BatchRenorm1d, CategoricalCritic
+    from ddpg_cli.config import typed
+    from ddpg_cli.train import Trainer
+
+    cfg = typed(compose([f"preset={preset}"]))
+    assert cfg.agent.bootstrap_bn == "joint" and cfg.agent.critics == 2 and cfg.agent.update == "autograd"
+    assert cfg.network.critic_bn_every_layer and cfg.network.bn_scope == "critic"
+    if preset == "crossq":
+        assert not cfg.agent.target_networks and cfg.network.batch_renorm
+        assert list(cfg.network.critic_hidden_sizes) == [2048, 2048]
+    else:
+        assert cfg.agent.target_networks and cfg.agent.tau == 0.005 and cfg.agent.lr_decay == 0.1
+        assert cfg.network.weight_norm and cfg.network.critic_bins == 101 and not cfg.network.batch_renorm
+        assert (
+            list(cfg.network.critic_hidden_sizes) == [512] * 4 and list(cfg.network.hidden_sizes) == [256] * 4
+        )
+    small = ["network.hidden_sizes=[16,16]", "network.critic_hidden_sizes=[16,16]", "agent.batch_size=16"]
+    run = [f"preset={preset}", "env=pendulum", *small, "agent.warmup_frames=50", "train.frames=120"]
+    run += ["eval.every=120", "eval.episodes=1", "logger.progress=false", "logger.tensorboard=false"]
+    trainer = Trainer(compose(run), tmp_path)
+    critic = trainer.agent.critic
+    assert any(isinstance(m, BatchRenorm1d) for m in critic.modules()) == (preset == "crossq")
+    assert any(isinstance(m, CategoricalCritic) for m in critic.modules()) == (preset == "xqc")
+    trainer.run()
+    assert trainer.agent.updater.updates == 120 - 50 + 1
+    assert (tmp_path / "metrics.csv").is_file()

@@ -556,9 +556,13 @@ def build_networks(
             return CategoricalCritic(body, float(net_cfg.critic_vmin), float(net_cfg.critic_vmax), bins)
         return plain_critic(layer, 1)
 
+    critic_sizes = list(net_cfg.critic_hidden_sizes) if net_cfg.critic_hidden_sizes else sizes
+
     def plain_critic(layer: int, outputs: int) -> Critic:
         return Critic(
-            *common,
+            obs_dim,
+            act_dim,
+            critic_sizes,
             critic_bn[0],
             *tail,
             input_bn=critic_bn[1],
