@@ -149,7 +149,13 @@ def _flat(cfg, prefix: str = "") -> dict:
 
 
 @pytest.mark.parametrize(
-    "preset, heading", [("tuned", "## The tuned preset"), ("td3", "#### preset=td3's departures")]
+    "preset, heading",
+    [
+        ("tuned", "## The tuned preset"),
+        ("td3", "#### preset=td3's departures"),
+        ("crossq", "#### preset=crossq's departures"),
+        ("xqc", "#### preset=xqc's departures"),
+    ],
 )
 def test_a_preset_differs_from_the_paper_only_where_the_readme_says(preset, heading):
     """preset=tuned and preset=td3 change exactly the keys of their tables (docs/presets.md), to the
