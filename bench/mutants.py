@@ -41,6 +41,7 @@ DMC, WRAPPERS = "ddpg_cli/envs/dmc.py", "ddpg_cli/envs/factory.py"
 EVAL, STATE = "ddpg_cli/evaluator.py", "ddpg_cli/run_state.py"
 Q_EST = "ddpg_cli/q_estimates.py"
 RUNS = "ddpg_cli/runs.py"
+CRITICS = "ddpg_cli/agent/critics.py"
 # name: (file, the text as it is, the text mutated); each text appears exactly once
 MUTANTS = {
     "clipped double Q takes the max": (
@@ -373,15 +374,14 @@ MUTANTS = {
         "return lambda value: value / r_max",
     ),
     "the joint pass runs (s, a) apart from (s', a')": (
-        "ddpg_cli/agent/update.py",
+        CRITICS,
         "q, next_q = q_both[..., :n], q_both[..., n:].detach()",
-        "q, next_q = self.nets.critic(obs, action), q_both[..., n:].detach()",
+        "q, next_q = nets.critic(obs, action), q_both[..., n:].detach()",
     ),
     "the joint pass bootstraps from the online critic with target networks": (
-        "ddpg_cli/agent/update.py",
-        "        if critic_t is not self.nets.critic:\n            with torch.no_grad():\n"
-        "                next_q = critic_t(",
-        "        if False:\n            with torch.no_grad():\n                next_q = critic_t(",
+        CRITICS,
+        "    if critic_t is not nets.critic:\n        with torch.no_grad():\n            next_q = critic_t(",
+        "    if False:\n        with torch.no_grad():\n            next_q = critic_t(",
     ),
     "the learning rate decays to lr_decay of itself at half of training": (
         "ddpg_cli/agent/update.py",
@@ -414,7 +414,7 @@ MUTANTS = {
         "    w_high = torch.zeros_like(b)\n",
     ),
     "the categorical target bootstraps through a termination": (
-        "ddpg_cli/agent/update.py",
+        CRITICS,
         "g * (1.0 - terminated[:, None]) * support",
         "g * support",
     ),

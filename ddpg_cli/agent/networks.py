@@ -521,6 +521,32 @@ def conv_networks(
     return conv_actor, conv_critic
 
 
+def mlp_critic(
+    net_cfg: NetworkConfig, obs_dim: int, act_dim: int, bn: tuple[bool, bool], tail: tuple[float, int]
+) -> nn.Module:
+    """One MLP critic as network.* says: `bn` (batch norm in its layers, on its state input),
+    `tail` (final_init, trunk_dim); a CategoricalCritic with network.critic_bins."""
+    sizes = list(net_cfg.critic_hidden_sizes or net_cfg.hidden_sizes)
+    bins = int(net_cfg.critic_bins)
+    body = Critic(
+        obs_dim,
+        act_dim,
+        sizes,
+        bn[0],
+        *tail,
+        input_bn=bn[1],
+        action_layer=int(net_cfg.critic_action_layer),
+        layer_norm=bool(net_cfg.critic_layer_norm),
+        bn_every_layer=bool(net_cfg.critic_bn_every_layer),
+        outputs=bins or 1,
+    )
+    return (
+        CategoricalCritic(body, float(net_cfg.critic_vmin), float(net_cfg.critic_vmax), bins)
+        if bins
+        else body
+    )
+
+
 def build_networks(
     net_cfg: NetworkConfig, obs_shape: tuple[int, ...], act_dim: int, critics: int = 1
 ) -> tuple[nn.Module, nn.Module]:
@@ -548,31 +574,8 @@ def build_networks(
     output_bn = bool(net_cfg.bn_output) and actor_bn[0]
     actor: nn.Module = Actor(*common, actor_bn[0], *tail, input_bn=actor_bn[1], output_bn=output_bn)
 
-    def one_critic() -> nn.Module:
-        layer = int(net_cfg.critic_action_layer)
-        bins = int(net_cfg.critic_bins)
-        if bins:
-            body = plain_critic(layer, bins)
-            return CategoricalCritic(body, float(net_cfg.critic_vmin), float(net_cfg.critic_vmax), bins)
-        return plain_critic(layer, 1)
-
-    critic_sizes = list(net_cfg.critic_hidden_sizes) if net_cfg.critic_hidden_sizes else sizes
-
-    def plain_critic(layer: int, outputs: int) -> Critic:
-        return Critic(
-            obs_dim,
-            act_dim,
-            critic_sizes,
-            critic_bn[0],
-            *tail,
-            input_bn=critic_bn[1],
-            action_layer=layer,
-            layer_norm=bool(net_cfg.critic_layer_norm),
-            bn_every_layer=bool(net_cfg.critic_bn_every_layer),
-            outputs=outputs,
-        )
-
-    critic: nn.Module = one_critic() if critics == 1 else Critics([one_critic() for _ in range(critics)])
+    heads = [mlp_critic(net_cfg, obs_dim, act_dim, critic_bn, tail) for _ in range(critics)]
+    critic: nn.Module = heads[0] if critics == 1 else Critics(heads)
     if net_cfg.init == "orthogonal":
         orthogonal_init_(actor)
         orthogonal_init_(critic)
