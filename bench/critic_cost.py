@@ -6,6 +6,8 @@ alternating blocks), the multiply-adds of the networks' forward passes per updat
     .venv/bin/python bench/critic_cost.py [--rounds 5] [--updates 40] [--out FILE]
 
 Rows (cheetah_run's 17-dim states, 6-dim actions):
+- the paper's target_bn (400-300, batch 64, fused), and the same with the text's batch norm
+  in the critic too and the joint pass (autograd): the cost of the paper's axis done right;
 - td3_obs_norm: the runner's best (256 x 256, two critics, batch 100, fused update);
 - the same with agent.update=autograd, the engine the next two run, so their ratio is
   against the same engine;
@@ -30,6 +32,13 @@ from machine import versions
 ROOT = Path(__file__).resolve().parent.parent
 OBS, ACT = 17, 6  # cheetah_run
 CASES = {
+    "paper, target_bn (fused)": ["variant=target_bn"],
+    "paper, bn_scope=all, joint (autograd)": [
+        "variant=target_bn",
+        "network.bn_scope=all",
+        "agent.bootstrap_bn=joint",
+        "agent.update=autograd",
+    ],
     "td3_obs_norm (fused)": ["preset=td3_obs_norm"],
     "td3_obs_norm (autograd)": ["preset=td3_obs_norm", "agent.update=autograd"],
     "crossq": ["preset=crossq"],
