@@ -323,10 +323,12 @@ MUTANTS = {
         '    torch.set_rng_state(state["torch"])\n',
         "",
     ),
-    "a resumed obs_norm counts its states from zero": (
+    # (on a GPU a load also copies the statistics back to the host arrays; on the CPU the
+    # buffers are those arrays, so a mistake there cannot show without a GPU)
+    "a checkpoint leaves obs_norm's count out": (
         "ddpg_cli/agent/obs_norm.py",
-        'for name in ("count", "mean", "m2"):',
-        'for name in ("mean", "m2"):',
+        'persistent=name not in ("shift", "scale")',
+        'persistent=name not in ("shift", "scale", "count")',
     ),
     "with a video the evaluation runs one episode more": (
         EVAL,
@@ -480,7 +482,9 @@ def run_mutant(name: str, tmp: Path, threads: int | None = None) -> dict:
         proc = subprocess.run([*fast, *paths], cwd=tree, env=env, capture_output=True, text=True)
         if proc.returncode:
             break
-    failed = re.findall(r"^FAILED (\S+)", proc.stdout, re.M)
+    # a test that fails, or errors in its setup (a fixture the mutant breaks); never a file
+    # that does not collect (a broken copy, not a caught mutant)
+    failed = re.findall(r"^(?:FAILED|ERROR) (\S+::\S+)", proc.stdout, re.M)
     shutil.rmtree(tree)
     return {
         "mutant": name,
