@@ -89,21 +89,17 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
             f"agent.update=autograd or compiled with network.kind=mlp, not update={kind} "
             f"with network.kind={net_cfg.kind}"
         )
-    if net_cfg.batch_renorm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
-        raise UserError(
-            f"network.batch_renorm runs in agent.update=autograd with network.kind=mlp, not "
-            f"update={kind} with network.kind={net_cfg.kind}"
-        )
-    if net_cfg.critic_bins and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
-        raise UserError(
-            f"network.critic_bins (a categorical critic) runs in agent.update=autograd with "
-            f"network.kind=mlp, not update={kind} with network.kind={net_cfg.kind}"
-        )
-    if net_cfg.weight_norm and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
-        raise UserError(
-            f"network.weight_norm runs in agent.update=autograd with network.kind=mlp, not "
-            f"update={kind} with network.kind={net_cfg.kind}"
-        )
+    autograd_mlp_only = {
+        "network.batch_renorm": net_cfg.batch_renorm,
+        "network.critic_bins (a categorical critic)": net_cfg.critic_bins,
+        "network.weight_norm": net_cfg.weight_norm,
+    }
+    for key, on in autograd_mlp_only.items():
+        if on and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
+            raise UserError(
+                f"{key} runs in agent.update=autograd with network.kind=mlp, not "
+                f"update={kind} with network.kind={net_cfg.kind}"
+            )
     if float(agent_cfg.lr_decay) != 1.0 and kind != "autograd":
         raise UserError(
             f"agent.lr_decay<1 (a learning-rate schedule) runs in agent.update=autograd, not {kind}"
