@@ -377,13 +377,13 @@ MUTANTS = {
     ),
     "the joint pass runs (s, a) apart from (s', a')": (
         CRITICS,
-        "q, next_q = q_both[..., :n], q_both[..., n:].detach()",
-        "q, next_q = nets.critic(obs, action), q_both[..., n:].detach()",
+        "now, nxt = out.narrow(dim, 0, n), out.narrow(dim, n, n).detach()",
+        "now, nxt = online(obs, action), out.narrow(dim, n, n).detach()",
     ),
     "the joint pass bootstraps from the online critic with target networks": (
         CRITICS,
-        "    if critic_t is not nets.critic:\n        with torch.no_grad():\n            next_q = critic_t(",
-        "    if False:\n        with torch.no_grad():\n            next_q = critic_t(",
+        "    if target is not None:\n",
+        "    if False:\n",
     ),
     "the learning rate decays to lr_decay of itself at half of training": (
         "ddpg_cli/agent/update.py",

@@ -11,21 +11,30 @@ import torch
 from ddpg_cli.agent import rules
 
 
+def joint_halves(online, target, obs, action, next_obs, next_a, dim: int):
+    """One training-mode pass of `online` over [(s, a); (s', a')] (split along `dim`, the batch
+    dimension of its output): its first half with gradient, and the bootstrap's second half
+    without: that same pass's, or with target networks (`target`, None without) the target's
+    own pass over the same joint batch."""
+    n = obs.shape[0]
+    both_obs, both_a = torch.cat([obs, next_obs]), torch.cat([action, next_a])
+    out = online(both_obs, both_a)
+    now, nxt = out.narrow(dim, 0, n), out.narrow(dim, n, n).detach()
+    if target is not None:
+        with torch.no_grad():
+            nxt = target(both_obs, both_a).narrow(dim, n, n)
+    return now, nxt
+
+
 def joint_q_and_target(nets, s, obs, action, reward, next_obs, terminated, discount=None):
     """agent.bootstrap_bn=joint: Q(s, a) and the Bellman target from one training-mode pass
     of [(s, a); (s', a')] through the critic, so that batch norm normalises both halves
-    with the same statistics. Q(s', a') is its second half, detached; with target networks
-    the target critic's second half of the same joint batch (in training mode too)."""
+    with the same statistics (joint_halves)."""
     actor_t, critic_t = nets.bootstrap()
     with torch.no_grad():
         next_a = rules.target_action(actor_t(next_obs), s.target_noise, s.target_noise_clip)
-    n = obs.shape[0]
-    both_obs, both_a = torch.cat([obs, next_obs]), torch.cat([action, next_a])
-    q_both = nets.critic(both_obs, both_a)  # (2 batch,), or (critics, 2 batch)
-    q, next_q = q_both[..., :n], q_both[..., n:].detach()
-    if critic_t is not nets.critic:
-        with torch.no_grad():
-            next_q = critic_t(both_obs, both_a)[..., n:]
+    target = critic_t if critic_t is not nets.critic else None
+    q, next_q = joint_halves(nets.critic, target, obs, action, next_obs, next_a, dim=-1)
     if next_q.dim() == 2:  # several critics: clipped double Q
         next_q = rules.clipped_min(next_q)
     y = rules.bellman_target(reward, next_q, terminated, discount, s.gamma, s.reward_scale)
@@ -41,21 +50,15 @@ def categorical_q_and_loss(nets, s, support, obs, action, reward, next_obs, term
     eval mode with bootstrap_bn=eval."""
     critic = nets.critic
     actor_t, critic_t = nets.bootstrap()
-    support = support
     n, bins = obs.shape[0], support.shape[0]
-    eval_mode = s.bootstrap_bn == "eval"
-    if eval_mode:
+    if s.bootstrap_bn == "eval":
         actor_t.eval()
         critic_t.eval()
     with torch.no_grad():
         next_a = rules.target_action(actor_t(next_obs), s.target_noise, s.target_noise_clip)
     if s.bootstrap_bn == "joint":
-        both_obs, both_a = torch.cat([obs, next_obs]), torch.cat([action, next_a])
-        both = critic.logits(both_obs, both_a)
-        logits, next_logits = both[..., :n, :], both[..., n:, :].detach()
-        if critic_t is not critic:
-            with torch.no_grad():
-                next_logits = critic_t.logits(both_obs, both_a)[..., n:, :]
+        target = critic_t.logits if critic_t is not critic else None
+        logits, next_logits = joint_halves(critic.logits, target, obs, action, next_obs, next_a, dim=-2)
     else:
         with torch.no_grad():
             next_logits = critic_t.logits(next_obs, next_a)

@@ -83,27 +83,33 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
         raise TypeError("DDPG takes the typed config: ddpg_cli.config.typed(cfg).agent")
     kind = str(value)
     check_update(kind, str(net_cfg.kind))
-    if str(agent_cfg.bootstrap_bn) == "joint" and (kind == "fused" or str(net_cfg.kind) != "mlp"):
-        raise UserError(
-            f"agent.bootstrap_bn=joint (one pass of s and s' through the critic) runs in "
-            f"agent.update=autograd or compiled with network.kind=mlp, not update={kind} "
-            f"with network.kind={net_cfg.kind}"
-        )
-    autograd_mlp_only = {
-        "network.batch_renorm": net_cfg.batch_renorm,
-        "network.critic_bins (a categorical critic)": net_cfg.critic_bins,
-        "network.weight_norm": net_cfg.weight_norm,
-    }
-    for key, on in autograd_mlp_only.items():
-        if on and (kind != "autograd" or str(net_cfg.kind) != "mlp"):
+    # the keys that only the autograd update computes: (key, on, the updates, MLP networks only)
+    only = (
+        (
+            "agent.bootstrap_bn=joint (one pass of s and s' through the critic)",
+            str(agent_cfg.bootstrap_bn) == "joint",
+            ("autograd", "compiled"),
+            True,
+        ),
+        ("network.batch_renorm", net_cfg.batch_renorm, ("autograd",), True),
+        ("network.critic_bins (a categorical critic)", net_cfg.critic_bins, ("autograd",), True),
+        ("network.weight_norm", net_cfg.weight_norm, ("autograd",), True),
+        (
+            "agent.lr_decay<1 (a learning-rate schedule)",
+            float(agent_cfg.lr_decay) != 1.0,
+            ("autograd",),
+            False,
+        ),
+    )
+    for key, on, kinds, mlp in only:
+        where = " or ".join(kinds)
+        if on and mlp and (kind not in kinds or str(net_cfg.kind) != "mlp"):
             raise UserError(
-                f"{key} runs in agent.update=autograd with network.kind=mlp, not "
-                f"update={kind} with network.kind={net_cfg.kind}"
+                f"{key} runs in agent.update={where} with network.kind=mlp, not update={kind} "
+                f"with network.kind={net_cfg.kind}"
             )
-    if float(agent_cfg.lr_decay) != 1.0 and kind != "autograd":
-        raise UserError(
-            f"agent.lr_decay<1 (a learning-rate schedule) runs in agent.update=autograd, not {kind}"
-        )
+        if on and not mlp and kind not in kinds:
+            raise UserError(f"{key} runs in agent.update={where}, not {kind}")
     return kind
 
 
