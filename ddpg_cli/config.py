@@ -674,6 +674,9 @@ class PlotCommandConfig:
     keep_replay_lost: bool = False
     """Keep runs whose resume restored less replay than they had (provenance.json's
     replay_lost: not the run their command gives); false: named, and left out of everything."""
+    pooled_min_runs: int = 3
+    """The runs a task the verdicts over all tasks need (a task's own verdict always needs 3):
+    2 reads a two-seed replication pooled over tasks."""
 
 
 @dataclass

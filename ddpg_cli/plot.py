@@ -21,6 +21,7 @@ import numpy as np
 from rich.table import Table
 
 from ddpg_cli import fig3, table1
+from ddpg_cli.errors import UserError
 from ddpg_cli.metrics import console, print_table
 from ddpg_cli.runs import Run, check_keys, find_runs, replay_lost_at, skipped_line, started
 from ddpg_cli.runtime import check_choice
@@ -494,6 +495,12 @@ def plotted_runs(root: Path, keys: list[str], keep_replay_lost: bool) -> tuple[l
 
 def plot(cfg) -> float:
     check_choice("band", cfg.band, ("std", "minmax"))
+    pooled = int(cfg.pooled_min_runs)
+    if pooled < 2:
+        raise UserError(
+            f"pooled_min_runs={pooled}: at least 2 (with 1 run a task every bootstrap resample "
+            "is the runs themselves)"
+        )
     root = Path(cfg.dir)
     keys = [k.strip() for k in str(cfg.group_by).split(",") if k.strip()]
     runs, lost = plotted_runs(root, keys, bool(cfg.keep_replay_lost))
@@ -533,7 +540,7 @@ def plot(cfg) -> float:
             with console.status(
                 "Table 1 and the claims' verdicts (bootstrap intervals, each task left out in turn)"
             ):
-                wrote += table1.write(table, randoms, out_dir)
+                wrote += table1.write(table, randoms, out_dir, pooled_min_runs=pooled)
     wrote += fig3.write(table, out_dir)
     console.print(f"wrote {', '.join(str(p) for p in wrote)}")
     return float(len(runs))

@@ -54,8 +54,10 @@ def applies(groups: set[str]) -> bool:
     return "target_bn" in groups and bool(groups & {"dpg_bn", "pixels", "target", "dpg"})
 
 
-def verdict(low: float, high: float, runs: int) -> str:
-    if runs < MIN_RUNS:
+def verdict(low: float, high: float, runs: int, least: int = MIN_RUNS) -> str:
+    """holds / reversed / not shown from P(A > B)'s interval, or no verdict on fewer than
+    `least` runs a task."""
+    if runs < least:
         return f"too few runs ({runs} per task)"
     if low > 0.5:
         return "holds"
@@ -133,11 +135,13 @@ def table_rows(s: Scores, reps: int) -> list[dict]:
     return rows
 
 
-def robust_verdict(low: float, high: float, runs: int, left_one_out: dict[str, tuple[float, float]]) -> str:
+def robust_verdict(
+    low: float, high: float, runs: int, left_one_out: dict[str, tuple[float, float]], least: int = MIN_RUNS
+) -> str:
     """verdict(), and for one over several tasks whether it stands with any one task left out:
     "holds, resting on <task>" where leaving that task out puts the lower bound at or below
     0.5 (the mirror for "reversed")."""
-    said = verdict(low, high, runs)
+    said = verdict(low, high, runs, least)
     if said == "holds":
         carriers = [t for t, (lo, _) in left_one_out.items() if lo <= 0.5]
     elif said.startswith("reversed"):
@@ -174,9 +178,10 @@ def _task_row(s, a: str, b: str, task: str, reps: int, above: dict) -> dict:
     return row | {"above_random": learnt, "verdict": said}
 
 
-def _all_row(s, a: str, b: str, per_task: list[dict], reps: int) -> dict | None:
+def _all_row(s, a: str, b: str, per_task: list[dict], reps: int, least: int = MIN_RUNS) -> dict | None:
     """P(A > B) over the tasks where both have enough runs (stats.sampled) and either group
-    is above random, with each leave-one-task-out interval and the tasks it holds on alone."""
+    is above random, with each leave-one-task-out interval and the tasks it holds on alone;
+    a verdict where each task has `least` runs or more (pooled_min_runs)."""
     from ddpg_cli import stats
 
     common = [r["where"] for r in per_task]
@@ -198,13 +203,14 @@ def _all_row(s, a: str, b: str, per_task: list[dict], reps: int) -> dict | None:
         "left_one_out": {t: list(v) for t, v in loo.items()},
         "loo_low_range": [min(lows), max(lows)] if lows else None,
         "holds_alone_on": alone,
-        "verdict": robust_verdict(low, high, runs, loo),
+        "verdict": robust_verdict(low, high, runs, loo, least),
     }
 
 
-def claim_rows(s: Scores, reps: int) -> list[dict]:
+def claim_rows(s: Scores, reps: int, pooled_min_runs: int = MIN_RUNS) -> list[dict]:
     """(a) and (b): P(A > B) per task and over the tasks both groups have (those where
-    neither is above random left out, and named)."""
+    neither is above random left out, and named). A task's own verdict needs MIN_RUNS runs;
+    the one over all tasks needs `pooled_min_runs` runs a task."""
     out = []
     above: dict[tuple[str, str], bool] = {}  # (task, group): its IQM interval above random
     for key, text, pairs in CLAIMS:
@@ -213,7 +219,7 @@ def claim_rows(s: Scores, reps: int) -> list[dict]:
             per_task = [_task_row(s, a, b, t, reps, above) for t in common]
             rows = per_task
             if len(common) > 1:
-                over = _all_row(s, a, b, per_task, reps)
+                over = _all_row(s, a, b, per_task, reps, pooled_min_runs)
                 rows = ([over] if over else []) + per_task
             out += [{"claim": key, "text": text, "a": a, "b": b, **r} for r in rows]
     return out
@@ -307,9 +313,9 @@ def both_readings(last: str | None, last5: str | None) -> str:
 READING_KEYS = ("tasks", "left_out", "p", "low", "high", "runs", "loo_low_range", "holds_alone_on", "verdict")
 
 
-def claims_under_both(table, randoms, reps: int) -> list[dict]:
+def claims_under_both(table, randoms, reps: int, pooled_min_runs: int = MIN_RUNS) -> list[dict]:
     """claim_rows under each reading, side by side (side_by_side)."""
-    return side_by_side({r: claim_rows(Scores(table, randoms, r), reps) for r in READINGS})
+    return side_by_side({r: claim_rows(Scores(table, randoms, r), reps, pooled_min_runs) for r in READINGS})
 
 
 def side_by_side(by_reading: dict[str, list[dict]]) -> list[dict]:
@@ -393,12 +399,18 @@ def verdict_markdown(claims: list[dict], pixels: list[dict]) -> list[str]:
 
 
 def write(
-    table: dict[str, dict[str, list[Run]]], randoms: dict[str, float], out_dir: Path, reps: int = 2000
+    table: dict[str, dict[str, list[Run]]],
+    randoms: dict[str, float],
+    out_dir: Path,
+    reps: int = 2000,
+    pooled_min_runs: int = MIN_RUNS,
 ) -> list[Path]:
     """table1.md, verdicts.md and table1.json in `out_dir` (`reps` bootstrap resamples per
-    interval); the paths written."""
+    interval; `pooled_min_runs`: the runs a task the verdicts over all tasks need); the paths
+    written."""
     s = Scores(table, randoms)
-    rows, claims, pixels = table_rows(s, reps), claims_under_both(table, randoms, reps), pixel_rows(s, reps)
+    rows, pixels = table_rows(s, reps), pixel_rows(s, reps)
+    claims = claims_under_both(table, randoms, reps, pooled_min_runs)
     thin = min((c["runs"] for r in rows for c in (r[k] for k, _ in COLUMNS) if c), default=0)
     note = (
         "Normalised: (R - R_random) / (R_max - R_random), R_max = 1000 for dm_control; the "
@@ -422,8 +434,9 @@ def write(
         "move it). Each claim under two readings of a run's final score: its last evaluation, "
         "and the mean of its last five; the verdict is a reading's where both agree, \"depends "
         'on the reading" where they differ in kind. A claim holds when the interval lies above '
-        "0.5; fewer than 3 runs a task give "
-        'no verdict, and all tasks are those where both have 3 runs. On one task, "neither above '
+        f"0.5; fewer than {MIN_RUNS} runs a task give no verdict on that task, "
+        + pooled_text(pooled_min_runs)
+        + ' On one task, "neither above '
         "random\": neither group's IQM interval lies above the random level, so P compares noise; "
         "such tasks stay out of the row over all tasks, which names them. Over all tasks, the "
         "leave-one-task-out lower bounds are the lowest and highest lower bound with one task "
@@ -435,6 +448,18 @@ def write(
     data = {"table": rows, "claims": claims, "pixels": pixels}
     (out_dir / "table1.json").write_text(json.dumps(data, indent=1, default=_plain) + "\n")
     return [out_dir / "table1.md", out_dir / "verdicts.md"]
+
+
+def pooled_text(least: int) -> str:
+    """verdicts.md's sentence on the runs behind the row over all tasks."""
+    if least >= MIN_RUNS:
+        return f"and all tasks are those where both have {MIN_RUNS} runs."
+    return (
+        f"and the row over all tasks gives one on {least} runs a task or more (pooled_min_runs="
+        f"{least}): its stratified bootstrap repeats one run in every one of T tasks with "
+        "probability (n^(1-n))^T for n runs a task, 2^-T for 2, where a task's own interval on "
+        "2 runs is their range."
+    )
 
 
 def _plain(x):

@@ -160,6 +160,8 @@ def test_plot_user_errors(tmp_path):
     (tmp_path / "a.b").mkdir()
     proc = run_ddpg(["plot", str(tmp_path), str(tmp_path / "a.b")], tmp_path)
     assert proc.returncode == 2 and "takes one directory" in proc.stderr and "a.b" in proc.stderr, proc.stderr
+    proc = run_ddpg(["plot", str(tmp_path), "pooled_min_runs=1"], tmp_path)
+    assert proc.returncode == 2 and "pooled_min_runs=1: at least 2" in proc.stderr, proc.stderr
 
 
 def test_only_a_bare_second_directory_counts_as_one(tmp_path, monkeypatch):

@@ -210,6 +210,20 @@ def test_the_row_over_all_tasks_leaves_out_flat_tasks_and_reports_leave_one_out(
     assert "left out, neither above random: flat" in text and "alone on 1 of 3 (a)" in text
 
 
+def test_two_runs_a_task_give_a_verdict_over_all_tasks_only_when_pooled():
+    """A two-seed replication (seeds 203-204): each task's own row stays "too few runs", and
+    the row over all tasks reads P(A > B) pooled over them only under pooled_min_runs=2."""
+    pytest.importorskip("rliable")
+    tasks = {t: {"target_bn": [0.8 + t / 100, 0.9], "dpg_bn": [0.1, 0.2 + t / 100]} for t in range(6)}
+    s = _Finals({f"t{t}": groups for t, groups in tasks.items()})
+    for least, said in ((3, "too few runs (2 per task)"), (2, "holds")):
+        rows = table1.claim_rows(s, reps=0, pooled_min_runs=least)
+        over = next(r for r in rows if r["where"] == table1.ALL and r["a"] == "target_bn")
+        assert over["runs"] == 2 and over["verdict"] == said
+        assert {r["verdict"] for r in rows if r["where"] != table1.ALL} == {"too few runs (2 per task)"}
+    assert table1.pooled_text(2).startswith("and the row over all tasks gives one on 2 runs")
+
+
 def test_a_claim_holds_only_where_it_holds_under_both_readings():
     both = table1.both_readings
     assert both("holds", "holds") == "holds"
