@@ -120,6 +120,11 @@ MUTANTS = {
         "self.can_update_after = max(int(cfg.agent.warmup_frames), self.batch_size)",
         "self.can_update_after = self.batch_size",
     ),
+    "a resume without its replay updates before it holds a batch": (
+        LOOP,
+        "ready = all(len(t.collector.buffer) >= t.learner.batch_size for t in members)",
+        "ready = True",
+    ),
     "agent.updates_per_step ignored": (
         LOOP,
         "for _ in range(updates_per_step):",
@@ -419,6 +424,11 @@ MUTANTS = {
         CRITICS,
         "g * (1.0 - terminated[:, None]) * support",
         "g * support",
+    ),
+    "the verdict over all tasks ignores pooled_min_runs": (
+        "ddpg_cli/table1.py",
+        '"verdict": robust_verdict(low, high, runs, loo, least),',
+        '"verdict": robust_verdict(low, high, runs, loo),',
     ),
     "leave-one-task-out keeps the task it leaves out": (
         "ddpg_cli/table1.py",

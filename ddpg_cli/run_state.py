@@ -143,7 +143,7 @@ class Checkpoints:
             ""
             if "buffer_file" in data
             else "; last.pt has no replay buffer (checkpoint.buffer=false keeps it only in the one a stop"
-            " signal writes): it starts empty"
+            " signal writes): it starts empty, and the updates wait until it holds a batch"
         )
         if replay.lost:
             had_text = "an unknown number" if replay.had is None else f"{replay.had:,}"

@@ -387,12 +387,17 @@ def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
     periodic = [Pending(Every(int(cfg.checkpoint.every))) for _ in members]
     # reset at the top of the loop: a checkpoint at an episode end comes first
     observations: list[np.ndarray | None] = [None] * len(members)
+    # updates start after warm-up once every replay holds a batch (asked until it first does:
+    # a resume that restored no replay refills one before its first update)
+    ready = False
     while until(first.frame):
         current = [t.begin_episode() if o is None else o for t, o in zip(members, observations, strict=True)]
         prev = first.frame
         actions = stepped.act(current)
         steps = [t.advance(o, a) for t, o, a in zip(members, current, actions, strict=True)]
-        if first.frame >= can_update_after:
+        if not ready and first.frame >= can_update_after:
+            ready = all(len(t.collector.buffer) >= t.learner.batch_size for t in members)
+        if ready:
             for _ in range(updates_per_step):
                 stepped.update_all(first.frame / until.total)
         final = not until(first.frame)

@@ -74,6 +74,7 @@ def test_training_counts_every_training_state_and_no_evaluation_state(tmp_path):
     assert not torch.allclose(want, x, atol=0.1)
 
 
+@pytest.mark.thorough  # the fast tier has it in test_run_state's preset=td3_obs_norm row
 def test_a_resumed_run_continues_the_statistics_and_the_curve(tmp_path):
     for name in ("whole", "cut"):
         (tmp_path / name).mkdir()

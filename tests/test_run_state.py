@@ -230,15 +230,17 @@ def test_provenance_names_this_checkout_the_cpu_and_the_versions(tmp_path):
     assert {e["cpu_capability"] for e in entries} == {torch.backends.cpu.get_cpu_capability()}
 
 
-@pytest.mark.parametrize("save_buffer", [True, False])
+@pytest.mark.parametrize(("save_buffer", "n_step"), [(True, 1), (False, 1), (False, 3)])
 def test_a_resume_that_restores_less_replay_than_the_run_had_is_written_into_its_provenance(
-    tmp_path, save_buffer
+    tmp_path, save_buffer, n_step
 ):
     """Killed after its periodic checkpoint at 200 and resumed: with checkpoint.buffer=false
     that last.pt has no replay, so the continued run learns from an empty one; provenance.json
     says so (replay_lost, what it restored of what it had), and replay_lost_at finds it; with
-    the buffer kept, it restores all 200 transitions and is not flagged."""
-    run = [*RUN, "buffer=uniform", "buffer.n_step=1", "train.frames=400"]
+    the buffer kept, it restores all 200 transitions and is not flagged. The continued run's
+    updates wait until its replay holds a batch (with n-step returns the first transitions
+    are stored n - 1 steps late: an update at once drew from an empty replay and crashed)."""
+    run = [*RUN, "buffer=uniform", f"buffer.n_step={n_step}", "train.frames=400"]
     run.append(f"checkpoint.buffer={str(save_buffer).lower()}")
     killed = Trainer(compose(run), tmp_path)
     save_last = killed.checkpoints.save_last
@@ -252,7 +254,18 @@ def test_a_resume_that_restores_less_replay_than_the_run_had_is_written_into_its
     with pytest.raises(KeyboardInterrupt):
         killed.run()
     assert torch.load(tmp_path / "checkpoints" / "last.pt", weights_only=True)["replay_size"] == 200
-    Trainer(compose(run), tmp_path).run(resume=True)
+    resumed = Trainer(compose(run), tmp_path)
+    seen, update = [], resumed.learner.update
+
+    def counted(progress):
+        seen.append(len(resumed.collector.buffer))
+        return update(progress)
+
+    resumed.learner.update = counted  # type: ignore[method-assign]
+    resumed.run(resume=True)
+    batch = resumed.learner.batch_size
+    assert resumed.frame == 400 and min(seen) >= batch
+    assert len(seen) == 200 - (0 if save_buffer else batch + n_step - 2)  # one a frame from the batch-th stored
     entry = json.loads((tmp_path / "provenance.json").read_text())[-1]
     assert entry["from_frame"] == 200 and entry["replay_had"] == 200
     assert entry["replay_restored"] == (200 if save_buffer else 0)
