@@ -122,8 +122,8 @@ MUTANTS = {
     ),
     "a resume without its replay updates before it holds a batch": (
         LOOP,
-        "ready = all(len(t.collector.buffer) >= t.learner.batch_size for t in members)",
-        "ready = True",
+        "return all(len(t.collector.buffer) >= t.learner.batch_size for t in members)",
+        "return True",
     ),
     "agent.updates_per_step ignored": (
         LOOP,

@@ -374,6 +374,12 @@ class Stepped(Protocol):
     def show_progress(self, frames: int, final: bool) -> None: ...
 
 
+def holds_a_batch(members: list[Trainer]) -> bool:
+    """Whether every member's replay holds one batch (after a resume without its replay it may
+    not, though warm-up is long over)."""
+    return all(len(t.collector.buffer) >= t.learner.batch_size for t in members)
+
+
 def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
     """The training loop, the only one: every member acts, steps its env and stores the
     transition; then the update(s) once warm-up is over; then each member's episode end,
@@ -395,8 +401,7 @@ def lockstep(stepped: Stepped, cfg: TrainConfig, stop: StopRequest) -> None:
         prev = first.frame
         actions = stepped.act(current)
         steps = [t.advance(o, a) for t, o, a in zip(members, current, actions, strict=True)]
-        if not ready and first.frame >= can_update_after:
-            ready = all(len(t.collector.buffer) >= t.learner.batch_size for t in members)
+        ready = ready or (first.frame >= can_update_after and holds_a_batch(members))
         if ready:
             for _ in range(updates_per_step):
                 stepped.update_all(first.frame / until.total)

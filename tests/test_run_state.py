@@ -265,7 +265,8 @@ def test_a_resume_that_restores_less_replay_than_the_run_had_is_written_into_its
     resumed.run(resume=True)
     batch = resumed.learner.batch_size
     assert resumed.frame == 400 and min(seen) >= batch
-    assert len(seen) == 200 - (0 if save_buffer else batch + n_step - 2)  # one a frame from the batch-th stored
+    # one update a frame from the frame that stores the batch-th transition
+    assert len(seen) == 200 - (0 if save_buffer else batch + n_step - 2)
     entry = json.loads((tmp_path / "provenance.json").read_text())[-1]
     assert entry["from_frame"] == 200 and entry["replay_had"] == 200
     assert entry["replay_restored"] == (200 if save_buffer else 0)
