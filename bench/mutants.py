@@ -425,6 +425,11 @@ MUTANTS = {
         "g * (1.0 - terminated[:, None]) * support",
         "g * support",
     ),
+    "weight norm leaves the critic's output layer free (weight_norm_output)": (
+        "ddpg_cli/agent/networks.py",
+        "return scale_invariant_rows(module) + (output_rows(module) if output else [])",
+        "return scale_invariant_rows(module)",
+    ),
     "the verdict over all tasks ignores pooled_min_runs": (
         "ddpg_cli/table1.py",
         '"verdict": robust_verdict(low, high, runs, loo, least),',

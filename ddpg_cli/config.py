@@ -375,6 +375,11 @@ class NetworkConfig:
     scaled back to unit length, so the step size sets the rate at which their direction
     turns (CrossQ + WN, Palenicek et al. 2025; normalize-and-project, Lyle et al. 2024).
     Needs batch norm in the critic; agent.update=autograd."""
+    weight_norm_output: bool = False
+    """With network.weight_norm: the critic's output layer's rows too (each output's weights,
+    not its bias) kept at unit length, as XQC's code does (its norm_network projects the last
+    layer by default). This layer is not followed by batch norm: the projection bounds the
+    outputs (a categorical critic's logits) by the length of the features they read."""
     width: int = 512
     """simba only: the critic's width (its residual blocks' input and output)."""
     blocks: int = 2
@@ -400,6 +405,8 @@ class NetworkConfig:
         check_range("network.bn_momentum", self.bn_momentum, low=0, high=1, low_open=True)
         check_range("network.bn_eps", self.bn_eps, low=0, low_open=True)
         check_range("network.renorm_warmup", self.renorm_warmup, low=0)
+        if self.weight_norm_output and not self.weight_norm:
+            raise UserError("network.weight_norm_output=true needs network.weight_norm=true")
         if self.critic_bins == 1 or self.critic_bins < 0:
             raise UserError(f"network.critic_bins must be 0 (one output) or >= 2, got {self.critic_bins}")
         if self.critic_bins and not self.critic_vmin < self.critic_vmax:

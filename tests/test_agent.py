@@ -802,6 +802,34 @@ def test_weight_norm_keeps_the_rows_batch_norm_follows_at_unit_length_and_change
         agent_for("variant=target", "network.weight_norm=true", "agent.update=autograd")
 
 
+def test_weight_norm_output_keeps_each_critics_output_rows_at_unit_length_too():
+    """network.weight_norm_output (XQC's norm_network projects the last layer too): with two
+    categorical critics, every output row (one a logit) of each has length 1 from the start
+    and after each step, and each bias learns freely; without it the output rows drift."""
+    from ddpg_cli.agent.networks import output_rows
+    from ddpg_cli.errors import UserError
+
+    args = ["variant=dpg_bn", "network.bn_scope=all", "network.critic_bn_every_layer=true"]
+    args += ["agent.critics=2", "network.critic_bins=11", "agent.update=autograd", "network.weight_norm=true"]
+    for output in (True, False):
+        agent = agent_for(*args, f"network.weight_norm_output={str(output).lower()}")
+        rows = output_rows(agent.critic)
+        assert len(rows) == 2 and rows[0].shape[0] == 11
+        at_start = all(torch.allclose(w.norm(dim=1), torch.ones(w.shape[0])) for w in rows)
+        assert at_start is output  # the target critic is copied from these
+        biases = [
+            c.joint_net[-1].bias.detach().clone() for c in agent.critic.modules() if hasattr(c, "joint_net")
+        ]
+        for i in range(3):
+            agent.update(random_batch(seed=i))
+        unit = all(torch.allclose(w.norm(dim=1), torch.ones(w.shape[0])) for w in rows)
+        assert unit is output
+        after = [c.joint_net[-1].bias for c in agent.critic.modules() if hasattr(c, "joint_net")]
+        assert all(not torch.equal(a, b) for a, b in zip(biases, after, strict=True))
+    with pytest.raises(UserError, match="weight_norm_output=true needs network.weight_norm=true"):
+        agent_for("variant=dpg_bn", "network.weight_norm_output=true")
+
+
 def test_critic_bn_every_layer_puts_batch_norm_after_every_hidden_layer_of_the_critic():
     def norms(*args):
         agent = agent_for("variant=dpg_bn", "network.bn_scope=all", "network.hidden_sizes=[8,8,8]", *args)

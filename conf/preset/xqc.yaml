@@ -10,6 +10,7 @@ defaults:
 network:
   batch_renorm: false
   weight_norm: true
+  weight_norm_output: true
   hidden_sizes: [256, 256, 256, 256]
   critic_hidden_sizes: [512, 512, 512, 512]
   critic_bins: 101

@@ -91,6 +91,7 @@ class DDPG:
             Settings.of(agent_cfg),
             precision=precision_of(agent_cfg, self.update_kind, device),
             weight_norm=bool(net_cfg.weight_norm),
+            weight_norm_output=bool(net_cfg.weight_norm_output),
         )
         self.precision = settings.precision
         if isinstance(self.actor, CriticFeatureActor):

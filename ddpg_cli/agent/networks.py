@@ -441,6 +441,19 @@ def scale_invariant_rows(module: nn.Module) -> list[torch.Tensor]:
     return out
 
 
+def output_rows(module: nn.Module) -> list[torch.Tensor]:
+    """The output layer's weight matrix of each critic in `module` (network.weight_norm_output)."""
+    return [c.joint_net[-1].weight for c in module.modules() if isinstance(c, Critic)]
+
+
+def unit_rows(module: nn.Module, weight_norm: bool, output: bool) -> list[torch.Tensor]:
+    """The critic's matrices whose rows network.weight_norm keeps at unit length: those batch
+    norm follows, and with weight_norm_output each critic's output layer."""
+    if not weight_norm:
+        return []
+    return scale_invariant_rows(module) + (output_rows(module) if output else [])
+
+
 @torch.no_grad()
 def project_rows_(weights: list[torch.Tensor]) -> None:
     """Each row of each matrix scaled to unit L2 norm."""
@@ -584,5 +597,5 @@ def build_networks(
         if net_cfg.batch_renorm:
             renorm_(module, int(net_cfg.renorm_warmup))
     if net_cfg.weight_norm:  # from the start: the target critic is copied from this one
-        project_rows_(scale_invariant_rows(critic))
+        project_rows_(unit_rows(critic, True, bool(net_cfg.weight_norm_output)))
     return actor, critic

@@ -33,6 +33,7 @@ from ddpg_cli.agent.networks import (
     decayed,
     project_rows_,
     scale_invariant_rows,
+    unit_rows,
 )
 from ddpg_cli.config import check_update
 from ddpg_cli.errors import UserError
@@ -185,6 +186,7 @@ class Settings:
     precision: str = "fp32"
     lr_decay: float = 1.0
     weight_norm: bool = False
+    weight_norm_output: bool = False
 
     @classmethod
     def of(cls, agent_cfg: AgentConfig) -> Settings:
@@ -323,8 +325,8 @@ class AutogradUpdate:
         head = nets.critic.heads[0] if isinstance(nets.critic, Critics) else nets.critic
         self._support: torch.Tensor | None = head.support if isinstance(head, CategoricalCritic) else None
         # network.weight_norm: the critic's rows that batch norm follows, kept at unit length
-        self._unit_rows = scale_invariant_rows(nets.critic) if settings.weight_norm else []
-        if settings.weight_norm and not self._unit_rows:
+        self._unit_rows = unit_rows(nets.critic, settings.weight_norm, settings.weight_norm_output)
+        if settings.weight_norm and not scale_invariant_rows(nets.critic):
             raise UserError(
                 "network.weight_norm needs batch norm in the critic (network.bn_scope=all or critic)"
             )
