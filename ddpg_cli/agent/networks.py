@@ -443,7 +443,7 @@ def scale_invariant_rows(module: nn.Module) -> list[torch.Tensor]:
 
 def output_rows(module: nn.Module) -> list[torch.Tensor]:
     """The output layer's weight matrix of each critic in `module` (network.weight_norm_output)."""
-    return [c.joint_net[-1].weight for c in module.modules() if isinstance(c, Critic)]
+    return [cast(nn.Linear, c.joint_net[-1]).weight for c in module.modules() if isinstance(c, Critic)]
 
 
 def unit_rows(module: nn.Module, weight_norm: bool, output: bool) -> list[torch.Tensor]:
