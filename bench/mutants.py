@@ -430,6 +430,11 @@ MUTANTS = {
         "return scale_invariant_rows(module) + (output_rows(module) if output else [])",
         "return scale_invariant_rows(module)",
     ),
+    "the actor's loss reads the critic in train mode under actor_critic_bn=eval": (
+        "ddpg_cli/agent/update.py",
+        'if self.s.actor_critic_bn != "eval":',
+        "if True:",
+    ),
     "the verdict over all tasks ignores pooled_min_runs": (
         "ddpg_cli/table1.py",
         '"verdict": robust_verdict(low, high, runs, loo, least),',

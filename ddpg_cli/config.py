@@ -152,6 +152,11 @@ class BootstrapBN(StrEnum):
     joint = "joint"
 
 
+class ActorCriticBN(StrEnum):
+    train = "train"
+    eval = "eval"
+
+
 class PixelObs(StrEnum):
     repeat = "repeat"
     stack = "stack"
@@ -271,6 +276,11 @@ class AgentConfig:
     so both halves are normalised by the same statistics; Q(s', a') is that pass's second
     half, detached, or with target networks the target critic's on the same joint batch,
     as XQC runs it; agent.update=autograd or compiled only)."""
+    actor_critic_bn: ActorCriticBN = ActorCriticBN.train
+    """With batch norm in the critic, how it normalises in the actor's loss Q(s, mu(s)):
+    `train` (the statistics of that batch, which the pass also folds into the running ones:
+    the runner's DDPG) or `eval` (the running statistics, which the critic's own passes keep,
+    as CrossQ's and XQC's code read the critic for the actor; agent.update=autograd only)."""
     lr_decay: float = 1.0
     """Both learning rates fall linearly over training, from actor_lr and critic_lr at frame 0
     to this fraction of them at train.frames: lr(f) = lr (1 - (1 - lr_decay) f / train.frames)

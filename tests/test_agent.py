@@ -830,6 +830,50 @@ def test_weight_norm_output_keeps_each_critics_output_rows_at_unit_length_too():
         agent_for("variant=dpg_bn", "network.weight_norm_output=true")
 
 
+@pytest.mark.parametrize("mode", ["eval", "train"])
+def test_actor_critic_bn_says_which_statistics_the_critic_reads_in_the_actors_loss(mode):
+    """agent.actor_critic_bn: the actor's step is one Adam step down -Q(s, mu(s)) with the
+    critic in that batch-norm mode (eval: its running statistics, as CrossQ's and XQC's code
+    read the critic for the actor), and with eval it leaves the running statistics as the
+    critic's own step left them; train folds the batch of (s, mu(s)) into them."""
+    import copy
+
+    from ddpg_cli.agent.networks import bn_statistics
+
+    args = [
+        "variant=dpg_bn",
+        "network.bn_scope=critic",
+        "agent.update=autograd",
+        "network.hidden_sizes=[32,32]",
+    ]
+    agent = agent_for(*args, f"agent.actor_critic_bn={mode}")
+    updater, seen = agent.updater, {}
+    actor_step = updater.actor_step
+
+    def snapshot(obs):
+        seen["actor"], seen["critic"] = copy.deepcopy(agent.actor), copy.deepcopy(agent.critic)
+        seen["stats"] = [t.clone() for t in bn_statistics([agent.critic])]
+        return actor_step(obs)
+
+    updater.actor_step = snapshot
+    updater._actor_step = snapshot
+    b = random_batch(seed=3)
+    agent.update(b)
+    actor, critic = seen["actor"], seen["critic"]
+    critic.train(mode == "train")
+    opt = torch.optim.Adam(actor.parameters(), lr=agent.cfg.actor_lr)
+    (-critic(b["obs"], actor(b["obs"])).mean()).backward()
+    opt.step()
+    for want, got in zip(actor.parameters(), agent.actor.parameters(), strict=True):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-6)
+    after = bn_statistics([agent.critic])
+    kept = all(torch.equal(a, b) for a, b in zip(seen["stats"], after, strict=True))
+    assert kept is (mode == "eval") and agent.critic.training
+    if mode == "eval":
+        with pytest.raises(Exception, match="actor_critic_bn=eval"):
+            agent_for("variant=dpg_bn", "agent.actor_critic_bn=eval", "agent.update=fused")
+
+
 def test_critic_bn_every_layer_puts_batch_norm_after_every_hidden_layer_of_the_critic():
     def norms(*args):
         agent = agent_for("variant=dpg_bn", "network.bn_scope=all", "network.hidden_sizes=[8,8,8]", *args)

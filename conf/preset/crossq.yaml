@@ -20,6 +20,7 @@ network:
 agent:
   target_networks: false
   bootstrap_bn: joint
+  actor_critic_bn: eval
   update: autograd
   actor_delay: 3
   batch_size: 256

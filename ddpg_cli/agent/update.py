@@ -92,6 +92,12 @@ def update_kind(agent_cfg: AgentConfig, net_cfg: NetworkConfig) -> str:
             ("autograd", "compiled"),
             True,
         ),
+        (
+            "agent.actor_critic_bn=eval (the critic's running statistics in the actor's loss)",
+            str(agent_cfg.actor_critic_bn) == "eval",
+            ("autograd",),
+            True,
+        ),
         ("network.batch_renorm", net_cfg.batch_renorm, ("autograd",), True),
         ("network.critic_bins (a categorical critic)", net_cfg.critic_bins, ("autograd",), True),
         ("network.weight_norm", net_cfg.weight_norm, ("autograd",), True),
@@ -183,6 +189,7 @@ class Settings:
     pre_tanh_penalty: float = 0.0
     huber: float = 0.0
     bootstrap_bn: str = "train"
+    actor_critic_bn: str = "train"
     precision: str = "fp32"
     lr_decay: float = 1.0
     weight_norm: bool = False
@@ -204,6 +211,7 @@ class Settings:
             pre_tanh_penalty=float(agent_cfg.actor_pre_tanh_penalty),
             huber=float(agent_cfg.huber),
             bootstrap_bn=str(agent_cfg.bootstrap_bn),
+            actor_critic_bn=str(agent_cfg.actor_critic_bn),
             precision=str(agent_cfg.precision),
             lr_decay=float(agent_cfg.lr_decay),
         )
@@ -382,12 +390,20 @@ class AutogradUpdate:
 
     def policy_q(self, obs) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Q_1(s, mu(s)), and the actor's pre-tanh output where agent.actor_pre_tanh_penalty
-        needs it: what the actor's loss is made of."""
+        needs it: what the actor's loss is made of. With agent.actor_critic_bn=eval the
+        critic reads it with its running statistics (and leaves them as they were)."""
         actor, critic = self.nets.actor, self.nets.critic
         q_of = critic.heads[0] if isinstance(critic, Critics) else critic
         pre = cast(Any, actor).pre_tanh(obs) if self.s.pre_tanh_penalty else None  # Actor's, ConvActor's
         mu = torch.tanh(pre) if pre is not None else actor(obs)
-        return q_of(obs, mu), pre
+        if self.s.actor_critic_bn != "eval":
+            return q_of(obs, mu), pre
+        was = q_of.training
+        q_of.eval()
+        try:
+            return q_of(obs, mu), pre
+        finally:
+            q_of.train(was)
 
     def critic_step(self, obs, action, reward, next_obs, terminated, discount=None, weights=None):
         """One Adam step of the critic(s) on the Bellman target; returns the TD errors."""
