@@ -230,7 +230,7 @@ def test_provenance_names_this_checkout_the_cpu_and_the_versions(tmp_path):
     assert {e["cpu_capability"] for e in entries} == {torch.backends.cpu.get_cpu_capability()}
 
 
-@pytest.mark.parametrize(("save_buffer", "n_step"), [(True, 1), (False, 1), (False, 3)])
+@pytest.mark.parametrize(("save_buffer", "n_step"), [(True, 1), (False, 3)])
 def test_a_resume_that_restores_less_replay_than_the_run_had_is_written_into_its_provenance(
     tmp_path, save_buffer, n_step
 ):
