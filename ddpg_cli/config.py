@@ -685,7 +685,8 @@ class PlotCommandConfig:
     """Episodes of the uniform random policy that defines score 0 (cached in OUT)."""
     compare: str | None = None
     """Pairs `A:B,C:D` of groups for the probability of improvement P(A > B) in stats.md;
-    null: the paper's pairs among the groups present (target_bn:dpg_bn, target:dpg, ...)."""
+    null: the paper's pairs among the groups present (target_bn:dpg_bn, target:dpg, ...).
+    Groups of several keys have commas in their names: separate their pairs by `;`."""
     title: str | None = None
     """The figure's title, before the grouping keys; null: the name of DIR."""
     keep_replay_lost: bool = False

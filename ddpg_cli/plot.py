@@ -415,18 +415,22 @@ def write_statistics(result: dict[str, list[dict]], out_dir: Path, thin: list[st
 
 
 def parse_pairs(text: str | None, groups: set[str]) -> list[tuple[str, str]]:
-    """`A:B,C:D` -> [(A, B), (C, D)]; None: the paper's pairs among `groups`."""
-    from ddpg_cli.errors import UserError
-
+    """`A:B,C:D` -> [(A, B), (C, D)]; None: the paper's pairs among `groups`. Groups of
+    several keys (group_by=k1,k2) have commas in their names: such pairs are separated by
+    `;` (`A:B;C:D`), and one pair alone needs no separator."""
     if not text:
         return [(a, b) for a, b in PAPER_PAIRS if a in groups and b in groups]
+    text = str(text).strip()
+    a, sep, b = text.partition(":")
+    if sep and a.strip() in groups and b.strip() in groups:
+        return [(a.strip(), b.strip())]
     pairs = []
-    for item in str(text).split(","):
+    for item in text.split(";" if ";" in text else ","):
         a, sep, b = item.strip().partition(":")
         if not sep or a not in groups or b not in groups:
             raise UserError(
-                f"compare: '{item.strip()}' is not A:B of two groups; groups here: "
-                f"{', '.join(sorted(groups))}"
+                f"compare: '{item.strip()}' is not A:B of two groups (pairs of groups with commas "
+                f"in their names are separated by ';'); groups here: {' | '.join(sorted(groups))}"
             )
         pairs.append((a, b))
     return pairs

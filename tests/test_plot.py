@@ -242,6 +242,22 @@ def test_probability_of_improvement_is_given_over_the_tasks_and_on_each():
     assert [(r["tasks"], r["over"]) for r in single["improvement"]] == [("t1", "all")]
 
 
+def test_compare_names_groups_of_several_keys():
+    """group_by=k1,k2 makes group names with commas in them: one pair needs no separator,
+    several are separated by ';'; plain names keep `A:B,C:D`; a name that is no group is
+    refused with the groups there."""
+    from ddpg_cli.errors import UserError
+    from ddpg_cli.plot import parse_pairs
+
+    j, t, a = "bn=all,boot=joint", "bn=all,boot=train", "bn=actor,boot=train"
+    groups = {j, t, a}
+    assert parse_pairs(f"{j}:{t}", groups) == [(j, t)]
+    assert parse_pairs(f"{j}:{t};{a}:{t}", groups) == [(j, t), (a, t)]
+    assert parse_pairs("A:B,C:A", {"A", "B", "C"}) == [("A", "B"), ("C", "A")]
+    with pytest.raises(UserError, match=r"separated by ';'\); groups here: bn=actor,boot=train \| "):
+        parse_pairs(f"{j}:{t},{a}:{t}", groups)
+
+
 def test_a_task_with_too_few_runs_leaves_the_rows_across_tasks():
     """A task with one run would cut every task of an across-task row to one run (an interval
     of a point: P = 0.67 [0.67, 0.67]); while other tasks have 3, the rows leave it out and name

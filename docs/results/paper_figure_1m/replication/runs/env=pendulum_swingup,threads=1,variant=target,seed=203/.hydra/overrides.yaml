@@ -1,0 +1,5 @@
+- env=pendulum_swingup
+- variant=target
+- seed=203
+- +experiment=paper_figure
+- threads=1
