@@ -1,0 +1,5 @@
+- env=cartpole_balance
+- variant=target
+- seed=204
+- +experiment=paper_figure
+- threads=1
