@@ -275,7 +275,8 @@ def compose_error_line(err: BaseException) -> str:
 
 
 def check_composes(name: str, args: list[str]) -> None:
-    """Compose a single run's config first, so a bad override is one line and exit 2."""
+    """Compose a single run's config first (and, for train, type it: its range checks), so a
+    bad override or value is one line and exit 2, with no run directory made."""
     if any(a.startswith("-") for a in args):  # --help, --cfg, -m ...: Hydra's own business
         return
     from hydra import compose, initialize_config_dir
@@ -299,6 +300,10 @@ def check_composes(name: str, args: list[str]) -> None:
     if missing:
         example = f"ddpg {name} " + " ".join(f"{k}=..." for k in missing)
         raise UserError(f"missing required value(s): {', '.join(missing)} (e.g. {example})")
+    if name == "train":  # a value out of range, here too: before Hydra composes it twice more
+        from ddpg_cli.config import typed
+
+        typed(cfg)
 
 
 HELP_SCHEMAS = {

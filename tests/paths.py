@@ -77,7 +77,8 @@ MATRIX: dict[str, list[Row]] = {
         Row("preset", "td3_obs_norm", ("preset=td3_obs_norm",)),
         Row("replay", "prioritized", ("buffer=prioritized",)),
         Row("replay", "n-step", ("buffer.n_step=3",)),
-        Row("variant", "dpg", ("variant=dpg",)),
+        # no target nets (dpg_bn's row) and no batch norm (td3's, tuned's) each run fast
+        Row("variant", "dpg", ("variant=dpg",), thorough=True),
         Row("variant", "dpg_bn", ("variant=dpg_bn",)),
         Row(
             "variant",

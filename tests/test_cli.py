@@ -267,6 +267,13 @@ def test_train_user_errors_as_a_subprocess(tmp_path):
     assert "agent.tau=0" in line
 
 
+def test_a_value_out_of_range_makes_no_run_dir(ddpg_here, tmp_path):
+    """Checked when the config is first composed, before Hydra makes the run's directory."""
+    line = one_error_line(ddpg_here(["train", "agent.tau=0", f"hydra.run.dir={tmp_path}/r"]))
+    assert "agent.tau=0.0 is out of range" in line
+    assert not (tmp_path / "r").exists()
+
+
 def test_unknown_env_option_lists_choices(ddpg_here, tmp_path):
     line = one_error_line(ddpg_here(["train", "env=cartpol"]))
     assert "Could not find 'env/cartpol'" in line and "cartpole_swingup" in line
@@ -274,9 +281,9 @@ def test_unknown_env_option_lists_choices(ddpg_here, tmp_path):
 
 
 def test_failed_start_marks_the_run_dir(ddpg_here, tmp_path):
-    one_error_line(ddpg_here(["train", "agent.tau=0", f"hydra.run.dir={tmp_path}/r"]))
+    one_error_line(ddpg_here(["train", "env.id=cartpole-flip", f"hydra.run.dir={tmp_path}/r"]))
     status = json.loads((tmp_path / "r" / "status.json").read_text())
-    assert status["status"] == "failed" and "agent.tau=0" in status["error"]
+    assert status["status"] == "failed" and "cartpole-flip" in status["error"]
     from ddpg_cli.runs import cpu_model
 
     assert status["cpu"] == cpu_model() and status["cpu"]  # the machine that wrote it

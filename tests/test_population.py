@@ -36,12 +36,13 @@ def _nets(agent: DDPG) -> Nets:
     "overrides",
     [
         [],  # the paper preset
-        ["network.batch_norm=false"],
+        # variant=dpg has no batch norm either, and bn_output with dpg_bn the output's: fast
+        pytest.param(["network.batch_norm=false"], marks=pytest.mark.thorough),
         ["variant=dpg_bn"],  # batch norm, no targets
         ["variant=dpg"],
         ["agent.bootstrap_bn=eval"],
         ["agent.critic_weight_decay_scope=all"],
-        ["network.bn_output=true"],
+        pytest.param(["network.bn_output=true"], marks=pytest.mark.thorough),
         ["network.bn_output=true", "variant=dpg_bn"],
     ],
 )
