@@ -1,0 +1,8 @@
+- env=cartpole_swingup
+- variant=target_bn
+- seed=2
+- +experiment=paper_figure
+- threads=1
+- network.bn_scope=all
+- agent.bootstrap_bn=joint
+- agent.update=autograd

@@ -1,0 +1,6 @@
+- env=cartpole_swingup
+- variant=target_bn
+- seed=1
+- +experiment=paper_figure
+- threads=1
+- network.bn_scope=all

@@ -1,0 +1,5 @@
+- env=cartpole_swingup
+- variant=target_bn
+- seed=0
+- +experiment=paper_figure
+- threads=1
