@@ -130,7 +130,8 @@ def draw(data: dict[tuple[str, str], dict], out: Path) -> bool:
         ax.set_ylim(lims)
         c = compare(d["final"], TAIL_MAX)
         stats = f"r {_f(c['r'], 2)}, bias {_f(c['bias'], 1)}"
-        ax.set_title(f"{task}\n{group}, {d['runs']} runs: {stats}", fontsize=9)
+        n = d["runs"]
+        ax.set_title(f"{task}\n{group}, {n} run{'' if n == 1 else 's'}: {stats}", fontsize=9)
         ax.set_xlabel("observed discounted return")
         ax.set_ylabel("estimated Q")
         ax.legend(fontsize=8, loc="upper left")
