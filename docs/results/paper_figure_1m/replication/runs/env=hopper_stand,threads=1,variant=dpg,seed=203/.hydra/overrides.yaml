@@ -1,0 +1,5 @@
+- env=hopper_stand
+- variant=dpg
+- seed=203
+- +experiment=paper_figure
+- threads=1

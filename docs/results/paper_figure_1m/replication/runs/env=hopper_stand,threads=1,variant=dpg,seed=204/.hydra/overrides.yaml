@@ -1,0 +1,5 @@
+- env=hopper_stand
+- variant=dpg
+- seed=204
+- +experiment=paper_figure
+- threads=1

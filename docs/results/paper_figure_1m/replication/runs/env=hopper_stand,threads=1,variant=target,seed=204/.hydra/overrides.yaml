@@ -1,0 +1,5 @@
+- env=hopper_stand
+- variant=target
+- seed=204
+- +experiment=paper_figure
+- threads=1
