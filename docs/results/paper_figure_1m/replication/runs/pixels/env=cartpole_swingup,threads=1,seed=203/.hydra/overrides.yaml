@@ -1,0 +1,4 @@
+- env=cartpole_swingup
+- seed=203
+- +experiment=paper_figure_pixels_500k
+- threads=1
