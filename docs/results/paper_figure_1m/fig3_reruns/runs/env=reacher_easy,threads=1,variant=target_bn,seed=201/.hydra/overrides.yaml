@@ -1,0 +1,5 @@
+- env=reacher_easy
+- variant=target_bn
+- seed=201
+- +experiment=paper_figure_1m
+- threads=1
