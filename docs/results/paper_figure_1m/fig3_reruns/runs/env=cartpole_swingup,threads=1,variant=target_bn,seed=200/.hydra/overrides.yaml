@@ -1,0 +1,5 @@
+- env=cartpole_swingup
+- variant=target_bn
+- seed=200
+- +experiment=paper_figure_1m
+- threads=1

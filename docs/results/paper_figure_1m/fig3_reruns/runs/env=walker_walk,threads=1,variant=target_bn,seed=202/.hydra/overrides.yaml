@@ -1,0 +1,5 @@
+- env=walker_walk
+- variant=target_bn
+- seed=202
+- +experiment=paper_figure_1m
+- threads=1
