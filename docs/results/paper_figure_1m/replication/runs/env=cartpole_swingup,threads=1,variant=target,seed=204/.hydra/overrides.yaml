@@ -1,0 +1,5 @@
+- env=cartpole_swingup
+- variant=target
+- seed=204
+- +experiment=paper_figure_1m
+- threads=1
