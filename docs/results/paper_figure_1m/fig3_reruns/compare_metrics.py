@@ -1,30 +1,33 @@
 """Compare a re-run's metrics.csv with the committed run's, cell by cell.
 
-    python compare_metrics.py runs/<run> ../runs/<run> [more pairs ...]
+    ../../../../.venv/bin/python compare_metrics.py runs/<run> ../runs/<run> [more pairs ...]
 
-Wall time and frames/s are left out (they depend on the machine); every other
-cell must be equal as text for the two runs to have done the same arithmetic.
-Exits 1 if any pair differs.
+Each row is read as `ddpg plot` and bench/behaviour.py read it (ddpg_cli.metrics: an older
+file's columns upgraded to today's). Wall time and frames/s are left out (they depend on
+the machine); every other cell must be equal as text for the two runs to have done the same
+arithmetic. Exits 1 if any pair differs.
 """
 
-import csv
 import sys
 from pathlib import Path
 
-SKIP = ("wall_time", "sps")
+from ddpg_cli.metrics import CSV_COLUMNS, read_csv, upgrade_row
+
+COLUMNS = [c for c in CSV_COLUMNS if c not in ("wall_time", "sps")]
 
 
 def compare(a: Path, b: Path) -> int:
-    with open(a / "metrics.csv") as fa, open(b / "metrics.csv") as fb:
-        ra, rb = list(csv.DictReader(fa)), list(csv.DictReader(fb))
-    cols = [c for c in ra[0] if c not in SKIP]
+    ra, rb = ([upgrade_row(r) for r in read_csv(d / "metrics.csv")] for d in (a, b))
     diff = [
-        (i, c, x[c], y[c]) for i, (x, y) in enumerate(zip(ra, rb, strict=False)) for c in cols if x[c] != y[c]
+        (i, c, x.get(c), y.get(c))
+        for i, (x, y) in enumerate(zip(ra, rb, strict=False))
+        for c in COLUMNS
+        if x.get(c) != y.get(c)
     ]
-    cells = len(cols) * min(len(ra), len(rb))
+    cells = len(COLUMNS) * min(len(ra), len(rb))
     same_len = len(ra) == len(rb)
     print(
-        f"{a.name}: {len(ra)} / {len(rb)} rows, {len(cols)} columns: "
+        f"{a.name}: {len(ra)} / {len(rb)} rows, {len(COLUMNS)} columns: "
         f"{len(diff):,} of {cells:,} cells differ" + ("" if same_len else " (row counts differ)")
     )
     for i, c, x, y in diff[:3]:
